@@ -1,0 +1,20 @@
+model_checkpoint:             # the best validation score so far
+  _target_: pytorch_lightning.callbacks.ModelCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
+  filename: "best-{step}"
+  monitor: ${stage.monitor}
+  mode: max
+  save_top_k: 1
+  save_last: false
+last_checkpoint:              # last.ckpt every N steps and at each epoch end: what a killed run resumes from
+  _target_: pytorch_lightning.callbacks.ModelCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
+  save_top_k: 0
+  save_last: true
+  every_n_train_steps: 50
+export_weights:               # sobelnet.pth / desnet.pth (best) and *_last.pth, loadable with from_pretrained
+  _target_: kornia_sobelnet.training.callbacks.ExportWeights
+  dirpath: ${paths.output_dir}
+  filename: ${stage.export}
+  monitor: ${stage.monitor}
+  mode: max

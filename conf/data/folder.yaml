@@ -1,0 +1,10 @@
+# Any folder of photos: python train.py data=folder data.root=/path/to/photos
+defaults:
+  - samples
+  - _self_
+root: ???
+min_size: 240
+val_fraction: 0.05
+val_pairs: 64
+train_length: null            # one pair per photo per epoch
+num_workers: 2

@@ -1,0 +1,19 @@
+# The photos shipped in the package: a quick run that works on a fresh install.
+# Train on your own photos with data.root=/path/to/folder (searched recursively), e.g. data=coco data.root=...
+_target_: kornia_sobelnet.data.datamodule.PairDataModule
+root: null                    # null = kornia_sobelnet/assets
+crop: [240, 320]
+min_size: 0
+val_fraction: 0.2
+val_pairs: 8
+train_length: 32              # pairs per epoch (photos are repeated)
+batch_size: 4
+num_workers: 0
+seed: ${seed}
+transform:
+  perspective: 0.15           # corners move up to +-15% of width/height
+  rotation: 90.0              # degrees, [-90, 90]
+  scale: [0.85, 1.15]
+  brightness: 0.2
+  contrast: [0.7, 1.3]
+  hue: 0.1

@@ -1,0 +1,25 @@
+_target_: kornia_sobelnet.training.modules.DescriptorModule
+_convert_: all               # plain dicts in the checkpoint, so it reloads with torch.load(weights_only=True)
+net:
+  _target_: kornia_sobelnet.DesNet
+detector:
+  _target_: kornia_sobelnet.training.utils.load_sobelnet
+  path: ${detector_weights}
+optimizer:
+  _target_: torch.optim.Adam
+  _partial_: true
+  lr: 1.0e-3
+scheduler: null
+sampling:
+  mode: candidates            # candidates (paper) | random (the SobelNet* ablation of Table I)
+  n: 40                       # positions per pair
+  min_distance: 7.0           # px between positions
+  alpha: 0.1                  # candidate threshold on the normalised SobelNet score
+loss:
+  m: 0.1                      # circle loss margin (paper)
+  gamma: 1.0                  # circle loss scale (paper)
+val:
+  num_features: 512
+  nms_size: 5
+  threshold: 3.0              # px, mean matching accuracy with mutual nearest neighbours
+  border: 8

@@ -1,0 +1,27 @@
+_target_: kornia_sobelnet.training.modules.DetectorModule
+_convert_: all               # plain dicts in the checkpoint, so it reloads with torch.load(weights_only=True)
+net:
+  _target_: kornia_sobelnet.SobelNet
+  kernel_size: 5              # 5x5 gives the paper's 1.889 GMACs at 640x480
+  channels: 8
+optimizer:
+  _target_: torch.optim.Adam
+  _partial_: true
+  lr: 3.0e-3
+scheduler: null
+loss:
+  radii: [4, 6, 8]            # eq. (10)
+  alpha: 0.1                  # eq. (3) Sobel-edge mask threshold (relative to the max)
+  sigma_ratio: 0.5            # Gaussian sigma = sigma_ratio * r (not given in the paper)
+  padding: reflect            # window sums at the border: reflect | zeros
+  detach_weights: true        # eq. (6) weights carry no gradient
+  nms_size: null              # corner-map NMS window; null = 2r+1
+  mask_before_nms: true       # NMS on the edge-masked Gaussian score (false: eq. 4's literal order, collapses)
+  floor: 1.0e-3               # added to the scores inside the loss (0 = paper; 0 lets the map collapse)
+  uniform_weight: 0.5         # share of equal weights mixed into eq. (6) (0 = paper)
+val:
+  num_features: 300
+  nms_size: 5
+  score_ratio: 0.0
+  threshold: 3.0              # px, repeatability
+  border: 8

@@ -1,0 +1,24 @@
+# python train.py stage=detector | stage=descriptor  [data.root=/path/to/photos] [trainer=gpu|ddp] [key=value ...]
+defaults:
+  - data: samples
+  - trainer: cpu
+  - logger: csv
+  - stage: detector           # after data: a stage may adjust the data (the descriptor stage drops rotation)
+  - _self_
+
+seed: 0
+name: default                 # run name: outputs go to runs/<stage>/<name>
+ckpt_path: auto               # auto: resume runs/<stage>/<name>/checkpoints/last.ckpt if present; last; null; PATH
+detector_weights: null        # descriptor stage: SobelNet weights (default: the packaged ones)
+
+paths:
+  output_dir: runs/${stage.name}/${name}
+
+hydra:
+  run:
+    dir: ${paths.output_dir}
+  sweep:
+    dir: multirun/${stage.name}/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

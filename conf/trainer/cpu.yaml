@@ -1,0 +1,16 @@
+_target_: pytorch_lightning.Trainer
+accelerator: cpu
+devices: 1
+max_epochs: 3
+max_steps: -1
+val_check_interval: 1.0
+check_val_every_n_epoch: 1
+limit_train_batches: null
+limit_val_batches: null
+num_sanity_val_steps: 2
+fast_dev_run: false
+log_every_n_steps: 5
+default_root_dir: ${paths.output_dir}
+gradient_clip_val: 1.0
+deterministic: false
+enable_progress_bar: true

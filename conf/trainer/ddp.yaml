@@ -1,0 +1,6 @@
+# Lightning DDP. On CPUs (gloo) as is; on GPUs: trainer=ddp trainer.accelerator=gpu trainer.devices=N [trainer.num_nodes=M]
+defaults:
+  - cpu
+  - _self_
+strategy: ddp
+devices: 2

@@ -1,0 +1,1 @@
+"""Evaluation protocols of the paper (Sec. V): homography (HPatches layout), multi-view poses, speed."""

@@ -1,0 +1,102 @@
+r"""DesNet: the dense local descriptor network (Sec. III.B, Fig. 2 of the paper)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .ops import check_image, sample_descriptors
+from .sobelnet import _conv_macs
+from .weights import PretrainedMixin
+
+__all__ = ["DesNet", "desnet_default_conf"]
+
+#: (out_channels, kernel, stride) per layer. Fig. 2's legend names 3x3/s2, 3x3/s1 and 5x5/s1 convolutions; this
+#: VGG-like stack of three [3x3/s2, 3x3/s1] stages plus a final 5x5 conv costs exactly Table IV's 4.819 GMACs at
+#: 640x480 and sees a 75x75 px receptive field.
+desnet_default_conf: dict[str, Any] = {
+    "layers": ((32, 3, 2), (32, 3, 1), (64, 3, 2), (64, 3, 1), (128, 3, 2), (128, 3, 1), (128, 5, 1)),
+}
+
+
+class DesNet(PretrainedMixin, nn.Module):
+    r"""Dense, L2-normalised descriptor map of a grayscale image.
+
+    Layers (default): ``3x3/s2 1->32, 3x3 32->32, 3x3/s2 32->64, 3x3 64->64, 3x3/s2 64->128, 3x3 128->128,
+    5x5 128->128``, ReLU between layers and none after the last. The map has stride 8, receptive field 75 px
+    (:meth:`receptive_field`) and costs 4.819 GMACs at 640x480 (:meth:`macs`), the paper's Table IV figure.
+    Descriptors at keypoints come from :meth:`describe`, which samples the map bilinearly
+    (see :func:`kornia_sobelnet.ops.sample_descriptors` for the pixel-centre convention).
+
+    Args:
+        pretrained: load the packaged trained weights (raises if the package has none).
+        **conf: overrides of :data:`desnet_default_conf`.
+
+    Shape:
+        - Input: :math:`(B, 1, H, W)` float in [0, 1], :math:`H, W \geq 16`
+        - Output: :math:`(B, D, \lceil H/8 \rceil, \lceil W/8 \rceil)`, unit L2 norm along D (D = 128)
+
+    Example:
+        >>> net = DesNet(pretrained=False).eval()
+        >>> net(torch.rand(1, 1, 64, 80)).shape
+        torch.Size([1, 128, 8, 10])
+    """
+
+    default_conf = desnet_default_conf
+    weights_name = "desnet"
+
+    def __init__(self, pretrained: bool = False, **conf: Any) -> None:
+        super().__init__()
+        unknown = set(conf) - set(desnet_default_conf)
+        if unknown:
+            raise ValueError(f"unknown DesNet options {sorted(unknown)}; known: {sorted(desnet_default_conf)}")
+        self.conf = {**desnet_default_conf, **conf}
+        self.conf["layers"] = tuple(tuple(int(v) for v in layer) for layer in self.conf["layers"])
+        layers: list[nn.Module] = []
+        c_in = 1
+        for i, (c_out, k, s) in enumerate(self.conf["layers"]):
+            layers.append(nn.Conv2d(c_in, c_out, k, stride=s, padding=k // 2))
+            if i < len(self.conf["layers"]) - 1:
+                layers.append(nn.ReLU(inplace=True))
+            c_in = c_out
+        self.net = nn.Sequential(*layers)
+        if pretrained:
+            self.load_from("desnet")
+
+    @property
+    def stride(self) -> int:
+        s = 1
+        for _, _, st in self.conf["layers"]:
+            s *= st
+        return s
+
+    @property
+    def dim(self) -> int:
+        return self.conf["layers"][-1][0]
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        check_image(image)
+        return F.normalize(self.net(image), p=2, dim=1)
+
+    def describe(self, image: torch.Tensor, keypoints: torch.Tensor) -> torch.Tensor:
+        """Descriptors (B, N, D) at pixel ``keypoints`` (B, N, 2) of ``image`` (B, 1, H, W)."""
+        return sample_descriptors(self(image), keypoints, self.stride)
+
+    def receptive_field(self) -> int:
+        rf, jump = 1, 1
+        for _, k, s in self.conf["layers"]:
+            rf += (k - 1) * jump
+            jump *= s
+        return rf
+
+    def macs(self, height: int = 480, width: int = 640) -> int:
+        total, h, w = 0, height, width
+        for m in self.net:
+            if isinstance(m, nn.Conv2d):
+                s = m.stride[0]
+                h, w = -(-h // s), -(-w // s)
+                total += _conv_macs(m, h * w)
+        return total

@@ -1,0 +1,167 @@
+r"""From a SobelNet score map to keypoints: threshold, NMS, border removal, top-k, sub-pixel refinement.
+
+Everything works on a batch (B > 1) and each image is treated independently, so a batch gives the same keypoints
+as the images one by one (kornia's MultiResolutionDetector is batch-1 only).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import torch
+import torch.nn.functional as F
+from kornia.feature import laf_from_center_scale_ori
+from kornia.geometry.subpix import nms2d
+from torch import nn
+
+from .ops import check_image
+from .sobelnet import SobelNet
+
+__all__ = ["Keypoints", "detect_keypoints", "normalize_scores", "SobelNetDetector", "detector_default_conf"]
+
+detector_default_conf: dict[str, Any] = {
+    "num_features": 2048,  # top-k slots per image (paper: 5k for HPatches / FM-Bench, 20k for ETH)
+    "nms_size": 15,  # paper: 15 on HPatches, 3 on FM-Bench / ETH
+    "score_ratio": 0.01,  # zero scores below ratio * max (per image), Sec. III.A
+    "border": 8,  # px removed on each side
+    "subpixel": True,  # quadratic refinement of the integer peak
+    "laf_scale": 16.0,  # scale written into the LAFs (SobelNet is single-scale)
+}
+
+
+class Keypoints(NamedTuple):
+    """Fixed-size keypoint slots: ``xy (B,N,2)`` px, ``scores (B,N)``, ``mask (B,N)`` true where filled."""
+
+    xy: torch.Tensor
+    scores: torch.Tensor
+    mask: torch.Tensor
+
+
+def normalize_scores(score: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
+    """Score map divided by its per-image maximum ("norm_output" of Table IV), in [0, 1]."""
+    m = score.flatten(1).amax(dim=1).clamp_min(eps)
+    return score / m.view(-1, 1, 1, 1)
+
+
+def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int, h: int) -> torch.Tensor:
+    """Per-axis parabola through the peak and its two neighbours; offsets clamped to [-0.5, 0.5]."""
+    pad = F.pad(score, (1, 1, 1, 1), mode="replicate")[:, 0]  # (B, H+2, W+2)
+    b = score.shape[0]
+    flat = pad.reshape(b, -1)
+    y, x = idx // w + 1, idx % w + 1
+    wp = w + 2
+
+    def at(dy: int, dx: int) -> torch.Tensor:
+        return flat.gather(1, (y + dy) * wp + (x + dx))
+
+    c = at(0, 0)
+    offs = []
+    for (a1, a2) in (((0, -1), (0, 1)), ((-1, 0), (1, 0))):
+        lo, hi = at(*a1), at(*a2)
+        den = lo - 2 * c + hi
+        off = torch.where(den < 0, 0.5 * (lo - hi) / den.clamp(max=-1e-12), torch.zeros_like(c))
+        offs.append(off.clamp(-0.5, 0.5))
+    return torch.stack(offs, dim=-1)
+
+
+def detect_keypoints(
+    score: torch.Tensor,
+    num_features: int = 2048,
+    nms_size: int = 15,
+    score_ratio: float = 0.01,
+    border: int = 8,
+    subpixel: bool = True,
+) -> Keypoints:
+    r"""Keypoints of a score map: ``score < ratio * max`` zeroed per image, strict NMS, border removal, top-k.
+
+    Slots beyond the number of surviving maxima are padding (``mask`` false, zero ``xy`` and score). Scores are
+    the normalised map (:func:`normalize_scores`) at the peaks, sorted in decreasing order.
+
+    Args:
+        score: SobelNet output.
+        num_features: slots per image (top-k).
+        nms_size: odd NMS window (strict maxima survive).
+        score_ratio: relative threshold in [0, 1).
+        border: pixels removed at each image side.
+        subpixel: refine each peak with a per-axis parabola.
+
+    Shape:
+        - score: :math:`(B, 1, H, W)`
+        - Output: ``xy`` :math:`(B, N, 2)`, ``scores`` :math:`(B, N)`, ``mask`` :math:`(B, N)`
+    """
+    check_image(score, "score map")
+    if nms_size < 1 or nms_size % 2 == 0:
+        raise ValueError(f"nms_size must be a positive odd number, got {nms_size}")
+    if num_features < 1:
+        raise ValueError(f"num_features must be >= 1, got {num_features}")
+    if not 0.0 <= score_ratio < 1.0:
+        raise ValueError(f"score_ratio must be in [0, 1), got {score_ratio}")
+    b, _, h, w = score.shape
+    s = normalize_scores(score)
+    s = torch.where(s >= score_ratio, s, torch.zeros_like(s))
+    flat = s.flatten(1)
+    no_contrast = (flat.amax(dim=1) - flat.amin(dim=1)) <= 1e-5  # a flat map (no texture) has no peaks
+    s = s * (~no_contrast).to(s.dtype).view(-1, 1, 1, 1)
+    if nms_size > 1:
+        s = s * nms2d(s, (nms_size, nms_size), mask_only=True).to(s.dtype)
+    if border > 0:
+        keep = torch.zeros_like(s)
+        keep[..., border : h - border, border : w - border] = 1.0
+        s = s * keep
+    k = min(num_features, h * w)
+    vals, idx = s.flatten(1).topk(k, dim=1)  # sorted, descending
+    mask = vals > 0
+    xy = torch.stack([idx % w, idx // w], dim=-1).to(score.dtype)
+    if subpixel:
+        xy = xy + _subpixel_offsets(normalize_scores(score), idx, w, h).to(score.dtype)
+    if k < num_features:  # tiny images: pad to the requested number of slots
+        pad = num_features - k
+        xy, vals, mask = F.pad(xy, (0, 0, 0, pad)), F.pad(vals, (0, pad)), F.pad(mask, (0, pad))
+    xy = xy * mask[..., None]
+    vals = vals * mask
+    return Keypoints(xy, vals, mask)
+
+
+class SobelNetDetector(nn.Module):
+    r"""SobelNet + :func:`detect_keypoints` as a kornia detector: ``image -> (lafs, responses)``.
+
+    Empty slots hold an all-zero LAF and a zero response, so :func:`kornia.feature.laf_is_filled` finds them.
+
+    Args:
+        sobelnet: the score network (random SobelNet when None).
+        **conf: overrides of :data:`detector_default_conf`.
+
+    Shape:
+        - Input: :math:`(B, 1, H, W)`
+        - Output: lafs :math:`(B, N, 2, 3)`, responses :math:`(B, N)`
+
+    Example:
+        >>> det = SobelNetDetector(num_features=100, nms_size=5).eval()
+        >>> lafs, resp = det(torch.rand(2, 1, 64, 64))
+        >>> lafs.shape, resp.shape
+        (torch.Size([2, 100, 2, 3]), torch.Size([2, 100]))
+    """
+
+    def __init__(self, sobelnet: SobelNet | None = None, **conf: Any) -> None:
+        super().__init__()
+        unknown = set(conf) - set(detector_default_conf)
+        if unknown:
+            raise ValueError(f"unknown detector options {sorted(unknown)}; known: {sorted(detector_default_conf)}")
+        self.conf = {**detector_default_conf, **conf}
+        self.sobelnet = sobelnet if sobelnet is not None else SobelNet()
+
+    def keypoints(self, image: torch.Tensor, mask: torch.Tensor | None = None) -> Keypoints:
+        """Keypoint slots of ``image``; where ``mask`` (B,1,H,W) is zero nothing is detected."""
+        score = self.sobelnet(image)
+        if mask is not None:
+            if mask.shape[0] != image.shape[0] or mask.shape[-2:] != image.shape[-2:] or mask.dim() != 4:
+                raise ValueError(f"mask must have shape {(image.shape[0], 1, *image.shape[-2:])}, got {tuple(mask.shape)}")
+            score = score * (mask[:, :1] > 0).to(score.dtype)
+        c = self.conf
+        return detect_keypoints(score, c["num_features"], c["nms_size"], c["score_ratio"], c["border"], c["subpixel"])
+
+    def forward(self, image: torch.Tensor, mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        kp = self.keypoints(image, mask)
+        scale = torch.full_like(kp.scores, self.conf["laf_scale"])[..., None, None]
+        lafs = laf_from_center_scale_ori(kp.xy, scale) * kp.mask[..., None, None].to(kp.xy.dtype)
+        return lafs, kp.scores

@@ -1,0 +1,162 @@
+r"""SobelNet + DesNet as a drop-in :class:`kornia.feature.LocalFeature`, plus a one-line ``extract(image)``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+from kornia.color import rgb_to_grayscale
+from kornia.feature import LocalFeature, get_laf_center, laf_is_filled
+from torch import nn
+
+from .desnet import DesNet
+from .detector import Keypoints, SobelNetDetector, detector_default_conf
+from .ops import ArrayLike, check_image, to_gray_tensor
+from .sobelnet import SobelNet
+from .weights import packaged_weights
+
+__all__ = ["DesNetDescriptor", "SobelNetDesNet", "default_conf"]
+
+#: Everything a user may set, at a glance (detector options of :data:`detector_default_conf`).
+default_conf: dict[str, Any] = dict(detector_default_conf)
+
+
+class DesNetDescriptor(nn.Module):
+    r"""kornia descriptor interface for DesNet: ``(img, lafs) -> descs`` sampled at the LAF centres.
+
+    Padding slots (all-zero LAFs) get all-zero descriptors.
+
+    Shape:
+        - img: :math:`(B, 1, H, W)`, lafs: :math:`(B, N, 2, 3)`
+        - Output: :math:`(B, N, D)`
+    """
+
+    def __init__(self, desnet: DesNet | None = None) -> None:
+        super().__init__()
+        self.desnet = desnet if desnet is not None else DesNet()
+
+    def forward(self, img: torch.Tensor, lafs: torch.Tensor) -> torch.Tensor:
+        descs = self.desnet.describe(img, get_laf_center(lafs))
+        return descs * laf_is_filled(lafs)[..., None].to(descs.dtype)
+
+
+class SobelNetDesNet(LocalFeature):
+    r"""SobelNet keypoints with DesNet descriptors, usable wherever kornia takes a ``LocalFeature``.
+
+    Args:
+        pretrained: use the weights shipped in the package. Raises
+            :class:`~kornia_sobelnet.weights.WeightsNotFoundError` if the package holds none; pass ``False`` for
+            randomly initialised networks.
+        num_features: keypoint slots per image (top-k).
+        nms_size: NMS window (paper: 15 for HPatches, 3 for FM-Bench / ETH).
+        score_ratio: scores below ``score_ratio * max`` are dropped.
+        sobelnet: a SobelNet to use instead of the packaged/random one.
+        desnet: a DesNet to use instead of the packaged/random one.
+        **conf: other options of :data:`default_conf` (border, subpixel, laf_scale).
+
+    Returns:
+        ``forward(img)`` gives ``lafs (B, N, 2, 3)``, ``responses (B, N)`` and ``descs (B, N, D)``; slots that no
+        keypoint filled hold zero LAFs, responses and descriptors (:func:`kornia.feature.laf_is_filled`).
+
+    Shape:
+        - Input: :math:`(B, 1, H, W)` or :math:`(B, 3, H, W)` (RGB), float in [0, 1]
+
+    Example:
+        >>> feat = SobelNetDesNet(pretrained=False, num_features=64).eval()
+        >>> lafs, responses, descs = feat(torch.rand(2, 1, 96, 128))
+        >>> lafs.shape, responses.shape, descs.shape
+        (torch.Size([2, 64, 2, 3]), torch.Size([2, 64]), torch.Size([2, 64, 128]))
+    """
+
+    def __init__(
+        self,
+        pretrained: bool = True,
+        num_features: int = 2048,
+        nms_size: int = 15,
+        score_ratio: float = 0.01,
+        sobelnet: SobelNet | None = None,
+        desnet: DesNet | None = None,
+        **conf: Any,
+    ) -> None:
+        if sobelnet is None:
+            sobelnet = SobelNet(pretrained=False)
+            if pretrained:
+                sobelnet.load_from("sobelnet")
+        if desnet is None:
+            desnet = DesNet(pretrained=False)
+            if pretrained:
+                desnet.load_from("desnet")
+        detector = SobelNetDetector(sobelnet, num_features=num_features, nms_size=nms_size,
+                                    score_ratio=score_ratio, **conf)
+        super().__init__(detector, DesNetDescriptor(desnet))
+        self.conf = detector.conf
+        self.pretrained = bool(pretrained)
+
+    @property
+    def sobelnet(self) -> SobelNet:
+        return self.detector.sobelnet
+
+    @property
+    def desnet(self) -> DesNet:
+        return self.descriptor.desnet
+
+    @staticmethod
+    def has_packaged_weights() -> bool:
+        """True when the package ships trained SobelNet and DesNet weights."""
+        return packaged_weights("sobelnet") is not None and packaged_weights("desnet") is not None
+
+    @classmethod
+    def from_pretrained(cls, path: str | Path | None = None, *, sobelnet: str | Path | None = None,
+                        desnet: str | Path | None = None, **conf: Any) -> SobelNetDesNet:
+        r"""Build from weight files: a folder holding ``sobelnet.pth`` and ``desnet.pth`` (what ``train.py``
+        exports), or explicit ``sobelnet=`` / ``desnet=`` paths. A network not given comes from the package."""
+        if path is not None:
+            folder = Path(path)
+            if not folder.is_dir():
+                raise FileNotFoundError(f"{path} is not a folder with sobelnet.pth / desnet.pth")
+            sobelnet = sobelnet or (folder / "sobelnet.pth" if (folder / "sobelnet.pth").is_file() else None)
+            desnet = desnet or (folder / "desnet.pth" if (folder / "desnet.pth").is_file() else None)
+            if sobelnet is None and desnet is None:
+                raise FileNotFoundError(f"{path} holds neither sobelnet.pth nor desnet.pth")
+        sn = SobelNet.from_pretrained(sobelnet if sobelnet is not None else "sobelnet")
+        dn = DesNet.from_pretrained(desnet if desnet is not None else "desnet")
+        return cls(pretrained=False, sobelnet=sn, desnet=dn, **conf).eval()
+
+    @staticmethod
+    def _gray(img: torch.Tensor) -> torch.Tensor:
+        if isinstance(img, torch.Tensor) and img.dim() == 4 and img.shape[1] == 3:
+            img = rgb_to_grayscale(img)
+        check_image(img)
+        return img
+
+    def forward(self, img: torch.Tensor, mask: torch.Tensor | None = None):  # type: ignore[override]
+        return super().forward(self._gray(img), mask)
+
+    def detect_and_describe(self, img: torch.Tensor, mask: torch.Tensor | None = None
+                            ) -> tuple[Keypoints, torch.Tensor]:
+        """Keypoint slots and their descriptors ``(B, N, D)`` (zero where a slot is empty), in one pass."""
+        img = self._gray(img)
+        kp = self.detector.keypoints(img, mask)
+        descs = self.desnet.describe(img, kp.xy) * kp.mask[..., None].to(img.dtype)
+        return kp, descs
+
+    @torch.inference_mode()
+    def extract(self, image: ArrayLike) -> dict[str, torch.Tensor]:
+        r"""Features of one image of any size and layout (see :func:`kornia_sobelnet.ops.to_gray_tensor`).
+
+        Returns:
+            ``{"keypoints": (N, 2) px (x, y), "scores": (N,), "descriptors": (N, D), "image_size": (2,) (W, H)}``
+            with only the filled slots, best score first.
+        """
+        p = next(self.parameters())
+        img = to_gray_tensor(image).to(device=p.device, dtype=p.dtype)
+        check_image(img)
+        kp, descs = self.detect_and_describe(img)
+        m = kp.mask[0]
+        return {
+            "keypoints": kp.xy[0][m],
+            "scores": kp.scores[0][m],
+            "descriptors": descs[0][m],
+            "image_size": torch.tensor([img.shape[-1], img.shape[-2]]),
+        }

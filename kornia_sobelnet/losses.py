@@ -1,0 +1,222 @@
+r"""Training losses: the Gaussian loss of SobelNet (Sec. III.C, eqs. 2-10) and the circle loss of DesNet (Sec. III.D).
+
+One equation, one function; each docstring cites it. Choices where the paper is silent (also in docs/training.md):
+
+* **Kernel sigma.** The paper gives only the radius r in {4, 6, 8}. We use a (2r+1)x(2r+1) Gaussian with
+  ``sigma = sigma_ratio * r`` (default 0.5, so the kernel's rim weight is exp(-2) ~ 0.14): wide enough that a point
+  on an edge "sees" the edge inside its window, narrow enough that the centre dominates.
+* **Border padding** of the window sums: ``reflect`` by default, so a border point is not favoured by the zeros
+  outside the image (``zeros`` is available).
+* **Eq. (6) weights** are detached by default (``detach_weights``): they decide *which* corners matter, and
+  letting gradient flow through them lets the network lower the loss by shrinking the weights of bad corners
+  instead of improving them.
+* **Corner NMS** window for the corner map: ``2r+1`` so that two corners never compete inside one window.
+* **alpha** of eq. (3): relative Sobel threshold, default 0.1.
+* **Mask before NMS.** Eq. (4) masks the corner map *after* NMS. Trained that way, SobelNet collapsed within 25
+  steps on our data (loss -> 0, no keypoints, val/rep 0): maxima placed outside the edge mask suppress every
+  corner inside it, and with no corner there is no loss. We therefore run the (non-strict) NMS on the masked
+  Gaussian score (``mask_before_nms=True``, default), then apply eq. (4) as written; ``False`` is the literal order.
+* **Floor and uniform weights.** Even so, eq. (6) weights each corner by its Gaussian score: a handful of perfect
+  peaks take all the weight and the rest of the map is free to sink to exactly zero (softplus underflow), where it
+  yields no corner and no loss -- the map collapsed again. ``floor`` (added to the scores inside the loss, default
+  1e-3 in the configs) keeps empty regions finite, so a flat patch of an edge region is a plateau of corners whose
+  loss is ~1, and ``uniform_weight`` (default 0.5 in the configs) mixes equal weights into eq. (6) so every corner
+  counts. Both at 0 give the paper's formulas exactly.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+import torch.nn.functional as F
+from kornia.geometry.transform import warp_perspective
+
+from .ops import sobel_magnitude
+
+__all__ = [
+    "gaussian_kernel",
+    "gaussian_ratio",
+    "gaussian_score",
+    "corner_point_map",
+    "edge_mask",
+    "masked_corner_map",
+    "gaussian_loss_point",
+    "normalized_weights",
+    "gaussian_loss",
+    "warp_to",
+    "cross_view_gaussian_loss",
+    "multiscale_gaussian_loss",
+    "circle_loss",
+]
+
+
+def gaussian_kernel(radius: int, sigma_ratio: float = 0.5, device=None, dtype=torch.float32) -> torch.Tensor:
+    r"""(2r+1, 2r+1) Gaussian whose centre value is normalised to 1 (Fig. 3b, eq. 2)."""
+    if radius < 1:
+        raise ValueError(f"radius must be >= 1, got {radius}")
+    x = torch.arange(-radius, radius + 1, device=device, dtype=dtype)
+    sigma = sigma_ratio * radius
+    g = torch.exp(-(x**2) / (2 * sigma**2))
+    return g[:, None] * g[None, :]
+
+
+def _window_sum(p: torch.Tensor, kernel: torch.Tensor, padding: str) -> torch.Tensor:
+    r = kernel.shape[-1] // 2
+    mode = "constant" if padding == "zeros" else padding
+    padded = F.pad(p, (r, r, r, r), mode=mode)
+    return F.conv2d(padded, kernel[None, None].to(p))
+
+
+def gaussian_ratio(score: torch.Tensor, kernel: torch.Tensor, eps: float = 1e-8, padding: str = "reflect"
+                   ) -> torch.Tensor:
+    r"""The fraction shared by eqs. (2) and (5): :math:`\frac{w_c p_c}{\sum_{i\in R} w_i p_i + \varepsilon}`.
+
+    The window R is the Gaussian kernel centred on each point (stride 1); :math:`w_c = 1`. For non-negative
+    scores it lies in [0, 1] and equals 1 only for an isolated peak.
+
+    Shape:
+        - score: :math:`(B, 1, H, W)`, non-negative; kernel: :math:`(2r+1, 2r+1)`
+        - Output: :math:`(B, 1, H, W)`
+    """
+    wc = kernel[kernel.shape[0] // 2, kernel.shape[1] // 2]
+    return wc * score / (_window_sum(score, kernel, padding) + eps)
+
+
+def gaussian_score(score: torch.Tensor, kernel: torch.Tensor, eps: float = 1e-8, padding: str = "reflect"
+                   ) -> torch.Tensor:
+    r"""Gaussian score, eq. (2): the fraction of :func:`gaussian_ratio` multiplied by :math:`p_{center}`."""
+    return gaussian_ratio(score, kernel, eps, padding) * score
+
+
+def corner_point_map(gauss_score: torch.Tensor, nms_size: int, mask: torch.Tensor | None = None) -> torch.Tensor:
+    r"""Binary corner point map (Sec. III.C): local maxima of the Gaussian score after NMS, set to 1 if > 0.
+
+    The NMS is non-strict (a point equal to its window's maximum survives), so a flat map is all "corners" and gets
+    the highest loss instead of none. With ``mask`` (eq. 3) the NMS runs on the masked scores: a maximum outside
+    the mask cannot suppress a corner inside it (see the module docstring).
+    """
+    gs = gauss_score if mask is None else gauss_score * mask
+    peaks = gs == F.max_pool2d(gs, nms_size, stride=1, padding=nms_size // 2)
+    return (peaks & (gs > 0)).to(gauss_score.dtype)
+
+
+def edge_mask(image: torch.Tensor, alpha: float) -> torch.Tensor:
+    r"""Mask of eq. (3): 1 where the Sobel edge of the image exceeds ``alpha * max`` (per image), else 0."""
+    edge = sobel_magnitude(image)
+    m = edge.flatten(1).amax(dim=1).view(-1, 1, 1, 1)
+    return (edge > alpha * m).to(image.dtype)
+
+
+def masked_corner_map(corners: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    r"""Eq. (4): ``corner_point_map * mask``."""
+    return corners * mask
+
+
+def gaussian_loss_point(score: torch.Tensor, kernel: torch.Tensor, eps: float = 1e-8, padding: str = "reflect"
+                        ) -> torch.Tensor:
+    r"""Gaussian loss of every point, eq. (5): :math:`1 - \frac{w_c p_c}{\sum_{i\in R} w_i p_i}`."""
+    return 1.0 - gaussian_ratio(score, kernel, eps, padding)
+
+
+def normalized_weights(gauss_score: torch.Tensor, corners: torch.Tensor, eps: float = 1e-8, detach: bool = True,
+                       uniform: float = 0.0) -> torch.Tensor:
+    r"""Eq. (6): Gaussian scores of the corner points normalised to sum to 1 per image (0 elsewhere).
+
+    ``uniform`` in [0, 1] mixes in equal weights for every corner (0 = the paper's eq. 6 alone; see the module
+    docstring for why the default training config uses 0.5).
+    """
+    gs = gauss_score.detach() if detach else gauss_score
+    gs = gs * corners
+    w = gs / (gs.flatten(1).sum(dim=1).view(-1, 1, 1, 1) + eps)
+    if uniform > 0:
+        w = (1 - uniform) * w + uniform * corners / (corners.flatten(1).sum(dim=1).view(-1, 1, 1, 1) + eps)
+    return w
+
+
+def gaussian_loss(loss_point: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    r"""Eq. (7): :math:`\sum_{i\in R} GLP_i \cdot weight_i` per image, shape (B,). Weights are 0 outside R."""
+    return (loss_point * weights).flatten(1).sum(dim=1)
+
+
+def warp_to(x: torch.Tensor, h: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    r"""Warp maps ``x`` (B, C, H, W) by homographies ``h`` (B, 3, 3) into a ``size`` = (H, W) frame (bilinear)."""
+    return warp_perspective(x, h, size, mode="bilinear", padding_mode="zeros", align_corners=True)
+
+
+def cross_view_gaussian_loss(
+    score0: torch.Tensor,
+    score1: torch.Tensor,
+    h_01: torch.Tensor,
+    image0: torch.Tensor,
+    image1: torch.Tensor,
+    radius: int,
+    alpha: float = 0.1,
+    sigma_ratio: float = 0.5,
+    nms_size: int | None = None,
+    padding: str = "reflect",
+    detach_weights: bool = True,
+    mask_before_nms: bool = True,
+    uniform_weight: float = 0.0,
+    floor: float = 0.0,
+    valid0: torch.Tensor | None = None,
+    valid1: torch.Tensor | None = None,
+    eps: float = 1e-8,
+) -> torch.Tensor:
+    r"""GL_OSP + GL_TSP of eqs. (8)-(9) for one radius: each view's loss at the corners of the *other* view.
+
+    OSP = ``score0`` (original), TSP = ``score1`` (transformed), ``h_01`` maps view 0 to view 1. TSP-T (TSP warped
+    into view 0) gives the corner set R1 at which OSP's point losses (eq. 5) are weighted (eq. 6) and summed (eq. 8);
+    OSP-T gives R2 for TSP (eq. 9). Corner maps are masked by the Sobel edges (eq. 3-4) of the image they are
+    evaluated in and by the valid (shared-view) masks. Returns the mean over the batch.
+    """
+    k = gaussian_kernel(radius, sigma_ratio, score0.device, score0.dtype)
+    score0, score1 = score0 + floor, score1 + floor
+    nms = nms_size or 2 * radius + 1
+    size0, size1 = score0.shape[-2:], score1.shape[-2:]
+    tsp_t = warp_to(score1, torch.linalg.inv(h_01), size0)
+    osp_t = warp_to(score0, h_01, size1)
+    total = score0.new_zeros(())
+    for score, other_t, image, valid in ((score0, tsp_t, image0, valid0), (score1, osp_t, image1, valid1)):
+        with torch.no_grad():
+            mask = edge_mask(image, alpha)
+            if valid is not None:
+                mask = mask * valid
+            gs_other = gaussian_score(other_t.detach(), k, eps, padding)
+            corners = corner_point_map(gs_other, nms, mask if mask_before_nms else None)
+            corners = masked_corner_map(corners, mask)
+        weights = normalized_weights(gaussian_score(score, k, eps, padding), corners, eps, detach_weights,
+                                     uniform_weight)
+        total = total + gaussian_loss(gaussian_loss_point(score, k, eps, padding), weights).mean()
+    return total
+
+
+def multiscale_gaussian_loss(score0: torch.Tensor, score1: torch.Tensor, h_01: torch.Tensor, image0: torch.Tensor,
+                             image1: torch.Tensor, radii: Sequence[int] = (4, 6, 8), **kwargs) -> torch.Tensor:
+    r"""Eq. (10): :math:`GL\_final = \sum_{r \in \{4,6,8\}} GL\_OSP_r + GL\_TSP_r`."""
+    return sum(cross_view_gaussian_loss(score0, score1, h_01, image0, image1, r, **kwargs) for r in radii)
+
+
+def circle_loss(sim: torch.Tensor, m: float = 0.1, gamma: float = 1.0) -> torch.Tensor:
+    r"""Circle loss (Sun et al. 2020, eq. 6 there) on an (N, N) similarity matrix whose diagonal holds the positives.
+
+    For each anchor (row, and column: both directions), with its positive :math:`s_p` and negatives :math:`s_n`:
+    :math:`\log\big(1 + \sum_n e^{\gamma \alpha_n (s_n - \Delta_n)} \, e^{-\gamma \alpha_p (s_p - \Delta_p)}\big)`,
+    :math:`\alpha_p = [1 + m - s_p]_+`, :math:`\alpha_n = [s_n + m]_+` (treated as constants, as in the authors'
+    code), :math:`\Delta_p = 1 - m`, :math:`\Delta_n = m`. Returns the mean over the 2N anchors.
+    The paper uses ``m = 0.1``, ``gamma = 1`` (Sec. III.D).
+    """
+    if sim.dim() != 2 or sim.shape[0] != sim.shape[1]:
+        raise ValueError(f"circle_loss needs a square (N, N) similarity matrix, got {tuple(sim.shape)}")
+    n = sim.shape[0]
+    eye = torch.eye(n, dtype=torch.bool, device=sim.device)
+    losses = []
+    for s in (sim, sim.t()):
+        sp = s.diagonal()
+        ap = (1 + m - sp.detach()).clamp_min(0)
+        an = (s.detach() + m).clamp_min(0)
+        logit_p = -gamma * ap * (sp - (1 - m))  # (N,)
+        logit_n = gamma * an * (s - m)  # (N, N), diagonal excluded below
+        logit_n = logit_n.masked_fill(eye, float("-inf"))
+        losses.append(F.softplus(torch.logsumexp(logit_n, dim=1) + logit_p))
+    return torch.cat(losses).mean()

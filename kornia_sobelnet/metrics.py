@@ -1,0 +1,85 @@
+r"""Evaluation metrics of the paper (Sec. V), pure functions shared by validation during training and the benchmarks.
+
+Conventions: points are (N, 2) pixel coordinates (x, y) with the origin at the centre of the top-left pixel,
+``h_01`` maps image 0 to image 1 (``x1 ~ H x0``).
+"""
+
+from __future__ import annotations
+
+import torch
+from kornia.geometry.linalg import transform_points
+
+__all__ = [
+    "warp_points",
+    "inside",
+    "shared_view",
+    "mutual_nn_pairs",
+    "repeatability",
+    "match_errors",
+    "corner_error",
+]
+
+
+def warp_points(h: torch.Tensor, pts: torch.Tensor) -> torch.Tensor:
+    """Apply a 3x3 homography to (N, 2) pixel points."""
+    if pts.shape[0] == 0:
+        return pts.clone()
+    return transform_points(h[None].to(pts.dtype), pts[None])[0]
+
+
+def inside(pts: torch.Tensor, w: int, h: int) -> torch.Tensor:
+    """(N,) bool: points within a ``w x h`` image ([-0.5, size - 0.5) in pixel-centre coordinates)."""
+    return (pts[:, 0] >= -0.5) & (pts[:, 0] < w - 0.5) & (pts[:, 1] >= -0.5) & (pts[:, 1] < h - 0.5)
+
+
+def shared_view(kp0: torch.Tensor, kp1: torch.Tensor, h_01: torch.Tensor, size0: tuple[int, int],
+                size1: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Masks of the keypoints of each image that fall inside the other image once warped (sizes are (W, H))."""
+    m0 = inside(warp_points(h_01, kp0), *size1)
+    m1 = inside(warp_points(torch.linalg.inv(h_01.double()).to(kp1.dtype), kp1), *size0)
+    return m0, m1
+
+
+def mutual_nn_pairs(dist: torch.Tensor) -> torch.Tensor:
+    """Index pairs (K, 2) that are each other's nearest neighbour in a (N0, N1) distance matrix."""
+    if dist.shape[0] == 0 or dist.shape[1] == 0:
+        return torch.empty(0, 2, dtype=torch.long, device=dist.device)
+    nn01 = dist.argmin(dim=1)
+    nn10 = dist.argmin(dim=0)
+    i0 = torch.arange(dist.shape[0], device=dist.device)
+    keep = nn10[nn01] == i0
+    return torch.stack([i0[keep], nn01[keep]], dim=1)
+
+
+def repeatability(kp0: torch.Tensor, kp1: torch.Tensor, h_01: torch.Tensor, size0: tuple[int, int],
+                  size1: tuple[int, int], threshold: float = 3.0) -> tuple[float, int]:
+    r"""Keypoint repeatability (%Rep of Table I) and the number of keypoints in the shared view.
+
+    Both sets are restricted to the shared view; warped keypoints of image 0 and keypoints of image 1 that are
+    mutual nearest neighbours within ``threshold`` px are the possible matches; Rep = matches / min(n0, n1).
+    Returns (rep, min(n0, n1)); rep is 0 when a shared view holds no keypoint.
+    """
+    m0, m1 = shared_view(kp0, kp1, h_01, size0, size1)
+    w0, p1 = warp_points(h_01, kp0[m0]), kp1[m1]
+    n = min(w0.shape[0], p1.shape[0])
+    if n == 0:
+        return 0.0, 0
+    pairs = mutual_nn_pairs(torch.cdist(w0, p1))
+    d = (w0[pairs[:, 0]] - p1[pairs[:, 1]]).norm(dim=1)
+    return float((d <= threshold).sum()) / n, n
+
+
+def match_errors(kp0: torch.Tensor, kp1: torch.Tensor, matches: torch.Tensor, h_01: torch.Tensor,
+                 size1: tuple[int, int]) -> torch.Tensor:
+    """Reprojection error (px) of each match (K, 2) whose image-0 point lands inside image 1; others are dropped."""
+    if matches.shape[0] == 0:
+        return torch.empty(0, dtype=kp0.dtype)
+    w0 = warp_points(h_01, kp0[matches[:, 0]])
+    ok = inside(w0, *size1)
+    return (w0[ok] - kp1[matches[ok, 1]]).norm(dim=1)
+
+
+def corner_error(h_est: torch.Tensor, h_gt: torch.Tensor, w: int, h: int) -> torch.Tensor:
+    """Mean distance between the image corners mapped by the estimated and the true homography (px)."""
+    c = torch.tensor([[0.0, 0.0], [w - 1.0, 0.0], [w - 1.0, h - 1.0], [0.0, h - 1.0]], dtype=torch.float64)
+    return (warp_points(h_est.double(), c) - warp_points(h_gt.double(), c)).norm(dim=1).mean()

@@ -1,0 +1,1 @@
+"""Lightning training of both stages (needs the ``train`` extra: pytorch-lightning, hydra-core)."""

@@ -1,0 +1,171 @@
+r"""LightningModules of the two training stages: the loss / metric steps and nothing else."""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any, Callable
+
+import pytorch_lightning as pl
+import torch
+import torch.nn.functional as F
+
+from ..data.sampling import sample_positions
+from ..desnet import DesNet
+from ..detector import detect_keypoints, normalize_scores
+from ..losses import circle_loss, multiscale_gaussian_loss
+from ..metrics import match_errors, mutual_nn_pairs, repeatability
+from ..ops import sample_descriptors
+from ..sobelnet import SobelNet
+
+__all__ = ["DetectorModule", "DescriptorModule"]
+
+
+def _eroded(valid: torch.Tensor, border: int) -> torch.Tensor:
+    """Shrink a (B,1,H,W) valid mask by ``border`` px so warp borders do not produce detections."""
+    if border <= 0:
+        return valid
+    return 1.0 - F.max_pool2d(1.0 - valid, 2 * border + 1, stride=1, padding=border)
+
+
+def _detect(score: torch.Tensor, valid: torch.Tensor, val: dict[str, Any]):
+    return detect_keypoints(score * _eroded(valid, val.get("border", 8)), val["num_features"], val["nms_size"],
+                            val.get("score_ratio", 0.01), val.get("border", 8), subpixel=True)
+
+
+def _size(t: torch.Tensor) -> tuple[int, int]:
+    return int(t.shape[-1]), int(t.shape[-2])
+
+
+class _Stage(pl.LightningModule):
+    def __init__(self, optimizer: Callable, scheduler: Callable | None = None) -> None:
+        super().__init__()
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+
+    def configure_optimizers(self):
+        opt = self.optimizer_factory(params=[p for p in self.net.parameters() if p.requires_grad])
+        if self.scheduler_factory is None:
+            return opt
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": self.scheduler_factory(optimizer=opt),
+                                                    "interval": "step"}}
+
+
+class DetectorModule(_Stage):
+    r"""SobelNet trained with the multi-scale cross-view Gaussian loss (eq. 10); validated by repeatability.
+
+    Args:
+        net: the SobelNet to train.
+        optimizer: partial optimizer (Hydra ``_partial_: true``).
+        scheduler: optional partial LR scheduler (stepped every step).
+        loss: options of :func:`~kornia_sobelnet.losses.multiscale_gaussian_loss` (radii, alpha, sigma_ratio,
+            padding, detach_weights, nms_size).
+        val: detection settings for ``val/rep`` (num_features, nms_size, threshold, border).
+    """
+
+    def __init__(self, net: SobelNet, optimizer: Callable, scheduler: Callable | None = None,
+                 loss: dict[str, Any] | None = None, val: dict[str, Any] | None = None) -> None:
+        super().__init__(optimizer, scheduler)
+        self.save_hyperparameters(ignore=["net", "optimizer", "scheduler"], logger=False)
+        self.net = net
+        self.loss_conf = dict(loss or {})
+        if "radii" in self.loss_conf:
+            self.loss_conf["radii"] = tuple(self.loss_conf["radii"])
+        self.val_conf = {"num_features": 512, "nms_size": 5, "threshold": 3.0, "border": 8, **(val or {})}
+
+    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        s0, s1 = self.net(batch["image0"]), self.net(batch["image1"])
+        loss = multiscale_gaussian_loss(s0, s1, batch["H"], batch["image0"], batch["image1"],
+                                        valid0=batch["valid0"], valid1=batch["valid1"], **self.loss_conf)
+        self.log("train/loss", loss, prog_bar=True, batch_size=s0.shape[0])
+        return loss
+
+    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
+        s0, s1 = self.net(batch["image0"]), self.net(batch["image1"])
+        loss = multiscale_gaussian_loss(s0, s1, batch["H"], batch["image0"], batch["image1"],
+                                        valid0=batch["valid0"], valid1=batch["valid1"], **self.loss_conf)
+        k0, k1 = _detect(s0, batch["valid0"], self.val_conf), _detect(s1, batch["valid1"], self.val_conf)
+        reps, nums = [], []
+        for b in range(s0.shape[0]):
+            rep, n = repeatability(k0.xy[b][k0.mask[b]], k1.xy[b][k1.mask[b]], batch["H"][b], _size(s0), _size(s1),
+                                   self.val_conf["threshold"])
+            reps.append(rep)
+            nums.append(n)
+        bs = s0.shape[0]
+        self.log("val/loss", loss, batch_size=bs)
+        self.log("val/rep", sum(reps) / bs, prog_bar=True, batch_size=bs)
+        self.log("val/kpts", sum(nums) / bs, batch_size=bs)
+
+
+class DescriptorModule(_Stage):
+    r"""DesNet trained with circle loss on keypoint-candidate pairs (Sec. III.D, IV.C) with SobelNet frozen.
+
+    Args:
+        net: the DesNet to train.
+        detector: a trained SobelNet (frozen); ``None`` falls back to a random one with a warning.
+        optimizer, scheduler: partials, as in :class:`DetectorModule`.
+        sampling: options of :func:`~kornia_sobelnet.data.sampling.sample_positions` (n, min_distance, alpha,
+            mode = candidates | random).
+        loss: circle loss ``m`` and ``gamma`` (paper: 0.1 and 1).
+        val: detection settings for ``val/mma3`` (num_features, nms_size, threshold, border).
+    """
+
+    def __init__(self, net: DesNet, optimizer: Callable, detector: SobelNet | None = None,
+                 scheduler: Callable | None = None, sampling: dict[str, Any] | None = None,
+                 loss: dict[str, Any] | None = None, val: dict[str, Any] | None = None) -> None:
+        super().__init__(optimizer, scheduler)
+        self.save_hyperparameters(ignore=["net", "detector", "optimizer", "scheduler"], logger=False)
+        self.net = net
+        if detector is None:
+            warnings.warn("no trained SobelNet given (detector_weights=PATH): keypoint candidates come from a "
+                          "RANDOM SobelNet", stacklevel=2)
+            detector = SobelNet()
+        self.detector = detector.eval().requires_grad_(False)
+        self.sampling = {"n": 40, "min_distance": 7.0, "alpha": 0.1, "mode": "candidates", **(sampling or {})}
+        self.loss_conf = {"m": 0.1, "gamma": 1.0, **(loss or {})}
+        self.val_conf = {"num_features": 512, "nms_size": 5, "threshold": 3.0, "border": 8, **(val or {})}
+
+    def train(self, mode: bool = True):  # the frozen detector always stays in eval mode
+        super().train(mode)
+        self.detector.eval()
+        return self
+
+    def _pair_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        with torch.no_grad():
+            score0 = normalize_scores(self.detector(batch["image0"]))
+        d0, d1 = self.net(batch["image0"]), self.net(batch["image1"])
+        losses = []
+        for b in range(d0.shape[0]):
+            xy0 = sample_positions(score0[b, 0].cpu(), batch["valid0"][b, 0].cpu(), **self.sampling).to(d0)
+            if xy0.shape[0] < 2:
+                continue
+            hom = batch["H"][b].to(xy0.dtype)
+            xy1 = torch.cat([xy0, torch.ones_like(xy0[:, :1])], 1) @ hom.T
+            xy1 = xy1[:, :2] / xy1[:, 2:]
+            f0 = sample_descriptors(d0[b : b + 1], xy0[None], self.net.stride)[0]
+            f1 = sample_descriptors(d1[b : b + 1], xy1[None], self.net.stride)[0]
+            losses.append(circle_loss(f0 @ f1.T, **self.loss_conf))
+        if not losses:
+            return d0.sum() * 0.0
+        return torch.stack(losses).mean()
+
+    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        loss = self._pair_loss(batch)
+        self.log("train/loss", loss, prog_bar=True, batch_size=batch["image0"].shape[0])
+        return loss
+
+    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
+        loss = self._pair_loss(batch)
+        s0, s1 = self.detector(batch["image0"]), self.detector(batch["image1"])
+        k0, k1 = _detect(s0, batch["valid0"], self.val_conf), _detect(s1, batch["valid1"], self.val_conf)
+        d0 = sample_descriptors(self.net(batch["image0"]), k0.xy, self.net.stride)
+        d1 = sample_descriptors(self.net(batch["image1"]), k1.xy, self.net.stride)
+        mmas = []
+        for b in range(s0.shape[0]):
+            m0, m1 = k0.mask[b], k1.mask[b]
+            p0, p1 = k0.xy[b][m0], k1.xy[b][m1]
+            pairs = mutual_nn_pairs(torch.cdist(d0[b][m0], d1[b][m1]))
+            err = match_errors(p0, p1, pairs, batch["H"][b], _size(s1))
+            mmas.append(float((err <= self.val_conf["threshold"]).float().mean()) if err.numel() else 0.0)
+        bs = s0.shape[0]
+        self.log("val/loss", loss, batch_size=bs)
+        self.log("val/mma3", sum(mmas) / bs, prog_bar=True, batch_size=bs)

@@ -1,0 +1,39 @@
+r"""Small helpers that the Hydra configs point at (``_target_``) and that ``train.py`` calls."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..sobelnet import SobelNet
+from ..weights import packaged_weights
+
+__all__ = ["load_sobelnet", "resolve_ckpt_path"]
+
+
+def load_sobelnet(path: str | None = None) -> SobelNet | None:
+    """The frozen detector of the descriptor stage: ``path``, else the packaged weights, else None (random)."""
+    if path:
+        return SobelNet.from_pretrained(path)
+    if packaged_weights("sobelnet") is not None:
+        return SobelNet.from_pretrained("sobelnet")
+    return None
+
+
+def resolve_ckpt_path(ckpt_path: str | None, output_dir: str | Path) -> str | None:
+    r"""What ``trainer.fit(ckpt_path=...)`` gets.
+
+    ``auto`` resumes from ``<output_dir>/checkpoints/last.ckpt`` when it exists (a killed run continues) and
+    starts fresh otherwise; ``last`` requires that file; ``null`` starts fresh; anything else is a path.
+    """
+    last = Path(output_dir) / "checkpoints" / "last.ckpt"
+    if ckpt_path in (None, "", "null", "none"):
+        return None
+    if ckpt_path == "auto":
+        return str(last) if last.is_file() else None
+    if ckpt_path == "last":
+        if not last.is_file():
+            raise FileNotFoundError(f"ckpt_path=last but {last} does not exist (use ckpt_path=auto or a path)")
+        return str(last)
+    if not Path(ckpt_path).is_file():
+        raise FileNotFoundError(f"checkpoint not found: {ckpt_path}")
+    return str(ckpt_path)

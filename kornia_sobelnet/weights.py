@@ -1,0 +1,82 @@
+r"""Reading and writing the networks' weights: package data or a user file, never a download.
+
+The format is a plain ``torch.save({"state_dict": ..., "config": {...}})`` file read back with
+``torch.load(..., weights_only=True)``: no code is ever unpickled.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+from pathlib import Path
+from typing import Any
+
+import torch
+
+__all__ = ["packaged_weights", "load_weights", "save_weights", "WeightsNotFoundError", "PretrainedMixin"]
+
+
+class WeightsNotFoundError(FileNotFoundError):
+    """No trained weights are available for the requested network."""
+
+
+def packaged_weights(name: str) -> Path | None:
+    r"""Path of ``kornia_sobelnet/weights/<name>.pth`` shipped in the package, or None if absent."""
+    res = importlib.resources.files("kornia_sobelnet").joinpath("weights", f"{name}.pth")
+    return Path(str(res)) if res.is_file() else None
+
+
+def load_weights(path_or_name: str | Path) -> dict[str, Any]:
+    r"""Load a weights file (a path, or the name of a packaged file such as ``"sobelnet"``).
+
+    Returns the saved dict with at least ``state_dict``. Raises :class:`WeightsNotFoundError` with instructions
+    when nothing is found.
+    """
+    path = Path(path_or_name)
+    if not path.is_file():
+        packaged = packaged_weights(str(path_or_name))
+        if packaged is None:
+            raise WeightsNotFoundError(
+                f"no weights at '{path_or_name}' and no packaged weights named '{path_or_name}'. Train them with "
+                "`python train.py stage=detector` / `stage=descriptor` (see docs/training.md) and pass the exported "
+                "file with from_pretrained(PATH) or --weights, or use pretrained=False for random weights."
+            )
+        path = packaged
+    data = torch.load(path, map_location="cpu", weights_only=True)
+    if isinstance(data, dict) and "state_dict" not in data and all(isinstance(v, torch.Tensor) for v in data.values()):
+        data = {"state_dict": data}
+    if not isinstance(data, dict) or "state_dict" not in data:
+        raise ValueError(f"{path} is not a kornia-sobelnet weights file (expected a dict with 'state_dict')")
+    return data
+
+
+def save_weights(path: str | Path, state_dict: dict[str, torch.Tensor], config: dict[str, Any] | None = None,
+                 **meta: Any) -> Path:
+    r"""Write weights (tensors moved to CPU) plus an optional architecture ``config`` and metadata."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    sd = {k: v.detach().cpu().clone() for k, v in state_dict.items()}
+    torch.save({"state_dict": sd, "config": dict(config or {}), **meta}, path)
+    return path
+
+
+class PretrainedMixin:
+    r"""``from_pretrained`` / ``load_from`` for a module with a ``conf`` dict whose keys are ``default_conf``'s.
+
+    Subclasses set ``default_conf`` and ``weights_name`` (the packaged file, e.g. ``"sobelnet"``).
+    """
+
+    default_conf: dict[str, Any] = {}
+    weights_name: str = ""
+
+    @classmethod
+    def from_pretrained(cls, path: str | Path | None = None):
+        """Build the network from a weights file (default: the packaged one), architecture included."""
+        data = load_weights(path if path is not None else cls.weights_name)
+        net = cls(**{k: v for k, v in data.get("config", {}).items() if k in cls.default_conf})
+        net.load_state_dict(data["state_dict"], strict=True)
+        return net.eval()
+
+    def load_from(self, path: str | Path) -> None:
+        """Load weights (a path or a packaged name) into this network, which must have the same architecture."""
+        self.load_state_dict(load_weights(path)["state_dict"], strict=True)
+        self.eval()

@@ -1,0 +1,63 @@
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from kornia_sobelnet.cli import main, sample_pair
+
+
+def test_demo_says_random_weights_first_and_writes_picture(tmp_path, capsys):
+    from kornia_sobelnet import SobelNetDesNet
+
+    out = tmp_path / "m.png"
+    assert main(["demo", "--out", str(out), "--max-keypoints", "500"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    if not SobelNetDesNet.has_packaged_weights():
+        assert "RANDOMLY INITIALISED" in lines[0]
+    else:
+        assert "packaged trained" in lines[0]
+    assert any(line.startswith("keypoints:") for line in lines)
+    assert any("corner error" in line for line in lines)
+    assert out.is_file() and out.stat().st_size > 10_000
+
+
+def test_match_and_picture(tmp_path, capsys):
+    p0, p1, _ = sample_pair()
+    out = tmp_path / "pic.jpg"
+    assert main(["match", str(p0), str(p1), "--out", str(out), "--max-keypoints", "300", "--nms-size", "5"]) == 0
+    text = capsys.readouterr().out
+    assert "homography inliers" in text and "fundamental inliers" in text and "ms/image" in text
+    from kornia_sobelnet.io import read_image
+
+    pic = read_image(out)
+    assert pic.shape == (3, 512, 1280)
+
+
+def test_extract_writes_npz(tmp_path):
+    p0, p1, _ = sample_pair()
+    assert main(["extract", str(p0), str(p1.parent / "photos"), "--out", str(tmp_path), "--max-keypoints", "100"]) == 0
+    files = sorted(tmp_path.glob("*.npz"))
+    assert len(files) == 6  # graffiti_1 + the five photos
+    d = np.load(tmp_path / "graffiti_1.npz")
+    n = d["keypoints"].shape[0]
+    assert 0 < n <= 100 and d["descriptors"].shape == (n, 128) and d["scores"].shape == (n,)
+    assert d["image_size"].tolist() == [640, 512]
+
+
+def test_missing_and_corrupt_files(tmp_path, capsys):
+    assert main(["match", str(tmp_path / "nope.png"), str(tmp_path / "nope2.png")]) == 2
+    assert "not found" in capsys.readouterr().err
+    bad = tmp_path / "bad.jpg"
+    bad.write_bytes(b"not an image")
+    p0, _, _ = sample_pair()
+    assert main(["match", str(bad), str(p0)]) == 2
+    assert "cannot read image" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["extract", str(tmp_path / "missing_dir"), "--out", str(tmp_path / "o")])
+
+
+def test_console_script_help():
+    res = subprocess.run([sys.executable, "-m", "kornia_sobelnet.cli", "--help"], capture_output=True, text=True)
+    assert res.returncode == 0 and "demo" in res.stdout and "extract" in res.stdout

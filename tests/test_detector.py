@@ -1,0 +1,96 @@
+import pytest
+import torch
+
+from kornia_sobelnet import SobelNet, SobelNetDetector, detect_keypoints
+
+
+def _peaks(h=64, w=80, pts=((20, 30), (40, 50), (10, 60))):
+    s = torch.zeros(1, 1, h, w)
+    for i, (y, x) in enumerate(pts):
+        s[0, 0, y, x] = 1.0 - 0.1 * i
+    return s
+
+
+class TestDetectKeypoints:
+    def test_peaks_found_sorted_and_padded(self):
+        kp = detect_keypoints(_peaks(), num_features=5, nms_size=3, border=4, subpixel=False)
+        assert kp.xy.shape == (1, 5, 2) and kp.scores.shape == (1, 5) and kp.mask.shape == (1, 5)
+        assert kp.mask[0].tolist() == [True, True, True, False, False]
+        torch.testing.assert_close(kp.xy[0, :3], torch.tensor([[30.0, 20.0], [50.0, 40.0], [60.0, 10.0]]))
+        torch.testing.assert_close(kp.scores[0, :3], torch.tensor([1.0, 0.9, 0.8]))
+        assert bool((kp.xy[0, 3:] == 0).all()) and bool((kp.scores[0, 3:] == 0).all())
+
+    def test_ratio_border_nms(self):
+        s = _peaks()
+        assert detect_keypoints(s, 5, 3, score_ratio=0.85, border=4).mask.sum() == 2  # 0.8 < 0.85 * max
+        assert detect_keypoints(s, 5, 3, border=12).mask.sum() == 2  # (10, 60) is within 12 px of the top
+        s2 = s.clone()
+        s2[0, 0, 21, 31] = 0.95  # a weaker neighbour next to the strongest peak
+        assert detect_keypoints(s2, 5, 1, border=4).mask.sum() == 4
+        assert detect_keypoints(s2, 5, 3, border=4).mask.sum() == 3
+
+    def test_subpixel_parabola(self):
+        s = torch.zeros(1, 1, 32, 32)
+        s[0, 0, 16, 15:18] = torch.tensor([0.5, 1.0, 0.75])  # parabola vertex at x = 16 + 0.125/0.75
+        s[0, 0, 15:18, 16] = torch.tensor([0.5, 1.0, 0.5])
+        kp = detect_keypoints(s, 1, 3, border=2, subpixel=True)
+        torch.testing.assert_close(kp.xy[0, 0], torch.tensor([16.0 + 0.25 / 1.5, 16.0]))
+
+    def test_flat_map_gives_no_keypoints(self):
+        kp = detect_keypoints(torch.zeros(2, 1, 40, 40), 10, 5)
+        assert kp.mask.sum() == 0
+
+    def test_tiny_image_more_slots_than_pixels(self):
+        kp = detect_keypoints(torch.rand(1, 1, 16, 16), num_features=1000, nms_size=3, border=0)
+        assert kp.xy.shape == (1, 1000, 2) and 0 < kp.mask.sum() < 256
+
+    @pytest.mark.parametrize("kw, msg", [({"nms_size": 4}, "odd"), ({"score_ratio": 1.5}, "score_ratio"),
+                                         ({"num_features": 0}, "num_features")])
+    def test_bad_options(self, kw, msg):
+        args = {"num_features": 10, "nms_size": 3, **kw}
+        with pytest.raises(ValueError, match=msg):
+            detect_keypoints(torch.rand(1, 1, 32, 32), **args)
+
+
+class TestSobelNetDetector:
+    def test_batch_equals_one_by_one(self, graffiti):
+        det = SobelNetDetector(SobelNet().eval(), num_features=300, nms_size=5)
+        imgs = torch.cat([graffiti[0][..., :200, :240], graffiti[1][..., 100:300, 200:440]])
+        lafs, resp = det(imgs)
+        for b in range(2):
+            lafs_b, resp_b = det(imgs[b : b + 1])
+            torch.testing.assert_close(lafs[b : b + 1], lafs_b, atol=1e-4, rtol=0)
+            torch.testing.assert_close(resp[b : b + 1], resp_b, atol=1e-5, rtol=0)
+
+    def test_shift_equivariance(self, graffiti):
+        """Shift the image by integer pixels: the keypoints away from the borders shift by the same amount."""
+        torch.manual_seed(0)
+        det = SobelNetDetector(SobelNet().eval(), num_features=200, nms_size=9, subpixel=False)
+        img = graffiti[0]
+        dy, dx = 6, 10
+        a = img[..., 50:306, 50:370]
+        b = img[..., 50 + dy : 306 + dy, 50 + dx : 370 + dx]  # content moves by (-dx, -dy)
+        ka, kb = det.keypoints(a), det.keypoints(b)
+        pa = ka.xy[0][ka.mask[0]]
+        pb = kb.xy[0][kb.mask[0]] + torch.tensor([dx, dy])
+        interior = (pa[:, 0] > 30) & (pa[:, 0] < 290) & (pa[:, 1] > 30) & (pa[:, 1] < 226)
+        pa = pa[interior]
+        d = torch.cdist(pa, pb).min(dim=1).values
+        assert pa.shape[0] > 50
+        assert (d < 0.5).float().mean() > 0.8, f"only {(d < 0.5).float().mean():.2f} of keypoints moved along"
+
+    def test_mask_suppresses_detections(self):
+        det = SobelNetDetector(num_features=100, nms_size=3).eval()
+        img = torch.rand(1, 1, 64, 64)
+        mask = torch.zeros(1, 1, 64, 64)
+        mask[..., :, :32] = 1
+        lafs, resp = det(img, mask)
+        x = lafs[0, :, 0, 2][resp[0] > 0]
+        assert x.numel() > 0 and bool((x < 32).all())
+        with pytest.raises(ValueError, match="mask must have shape"):
+            det(img, torch.ones(1, 1, 32, 32))
+
+    def test_textureless_image(self):
+        lafs, resp = SobelNetDetector(num_features=50).eval()(torch.full((2, 1, 48, 48), 0.5))
+        assert lafs.shape == (2, 50, 2, 3)
+        assert int((resp > 0).sum()) == 0 and bool((lafs == 0).all())

@@ -1,0 +1,104 @@
+import numpy as np
+import pytest
+import torch
+from kornia.feature import DescriptorMatcher, LocalFeatureMatcher, laf_is_filled
+from kornia.geometry.ransac import RANSAC
+
+from kornia_sobelnet import DesNet, SobelNet, SobelNetDesNet, WeightsNotFoundError
+from kornia_sobelnet.matching import fit_geometry, match_descriptors
+from kornia_sobelnet.weights import save_weights
+
+
+@pytest.fixture(scope="module")
+def feat():
+    torch.manual_seed(0)
+    return SobelNetDesNet(pretrained=False, num_features=256, nms_size=5).eval()
+
+
+class TestSobelNetDesNet:
+    def test_local_feature_shapes(self, feat):
+        lafs, resp, descs = feat(torch.rand(2, 1, 96, 128))
+        assert lafs.shape == (2, 256, 2, 3) and resp.shape == (2, 256) and descs.shape == (2, 256, 128)
+        filled = laf_is_filled(lafs)
+        assert bool(filled.any())
+        torch.testing.assert_close(descs[filled].norm(dim=-1), torch.ones(int(filled.sum())))
+        assert bool((descs[~filled] == 0).all()) and bool((resp[~filled] == 0).all())
+
+    def test_rgb_input_equals_gray(self, feat):
+        rgb = torch.rand(1, 3, 64, 64)
+        from kornia.color import rgb_to_grayscale
+
+        a, b = feat(rgb), feat(rgb_to_grayscale(rgb))
+        for x, y in zip(a, b):
+            torch.testing.assert_close(x, y)
+
+    def test_bad_input(self, feat):
+        with pytest.raises(ValueError, match="channel"):
+            feat(torch.rand(1, 2, 64, 64))
+        with pytest.raises(ValueError, match="NaN"):
+            feat(torch.full((1, 1, 64, 64), float("nan")))
+
+    def test_pretrained_true_without_weights_raises(self, monkeypatch):
+        import kornia_sobelnet.weights as w
+
+        monkeypatch.setattr(w, "packaged_weights", lambda name: None)
+        with pytest.raises(WeightsNotFoundError, match="pretrained=False"):
+            SobelNetDesNet(pretrained=True)
+
+    def test_from_pretrained_folder(self, tmp_path, feat):
+        save_weights(tmp_path / "sobelnet.pth", feat.sobelnet.state_dict(), feat.sobelnet.conf)
+        save_weights(tmp_path / "desnet.pth", feat.desnet.state_dict(), feat.desnet.conf)
+        f2 = SobelNetDesNet.from_pretrained(tmp_path, num_features=256, nms_size=5)
+        img = torch.rand(1, 1, 64, 80)
+        for x, y in zip(feat(img), f2(img)):
+            torch.testing.assert_close(x, y)
+        with pytest.raises(FileNotFoundError):
+            SobelNetDesNet.from_pretrained(tmp_path / "missing")
+
+    def test_extract_layouts(self, feat, graffiti):
+        img = (graffiti[0][0, 0, :200, :300] * 255).round().to(torch.uint8)
+        ref = feat.extract(img.numpy())
+        assert set(ref) == {"keypoints", "scores", "descriptors", "image_size"}
+        n = ref["keypoints"].shape[0]
+        assert 0 < n <= 256 and ref["descriptors"].shape == (n, 128) and ref["scores"].shape == (n,)
+        assert ref["image_size"].tolist() == [300, 200]
+        assert bool((ref["scores"][:-1] >= ref["scores"][1:]).all())
+        rgb = np.repeat(img.numpy()[..., None], 3, axis=2)
+        for other in (rgb, torch.from_numpy(rgb).permute(2, 0, 1).float() / 255, img.float() / 255):
+            out = feat.extract(other)
+            torch.testing.assert_close(out["keypoints"], ref["keypoints"], atol=1e-3, rtol=0)
+
+    def test_extract_textureless_and_empty_matching(self, feat):
+        out = feat.extract(np.full((80, 90), 128, np.uint8))
+        assert out["keypoints"].shape == (0, 2) and out["descriptors"].shape == (0, 128)
+        assert match_descriptors(out["descriptors"], out["descriptors"], "smnn").shape == (0, 2)
+        assert fit_geometry(out["keypoints"], out["keypoints"]).model is None
+
+    def test_local_feature_matcher_pipeline(self, feat, graffiti):
+        """kornia's LocalFeatureMatcher + DescriptorMatcher('smnn') + RANSAC on a crop and a shifted crop."""
+        img = graffiti[0]
+        a, b = img[..., 40:296, 40:360], img[..., 52:308, 60:380]  # b shows a's content moved by (-20, -12)
+        matcher = LocalFeatureMatcher(feat, DescriptorMatcher("smnn", 0.95))
+        with torch.inference_mode():
+            out = matcher({"image0": a, "image1": b})
+        k = out["keypoints0"].shape[0]
+        assert k > 20
+        assert out["keypoints1"].shape == (k, 2) and out["confidence"].shape == (k,)
+        assert out["lafs0"].shape == (1, k, 2, 3) and out["batch_indexes"].shape == (k,)
+        h, inl = RANSAC("homography", inl_th=2.0, seed=0)(out["keypoints0"].double(), out["keypoints1"].double())
+        assert h.shape == (3, 3) and inl.sum() >= 8
+        # the true motion is a pure translation: the inliers must agree with it
+        err = (out["keypoints0"][inl] - torch.tensor([20.0, 12.0]) - out["keypoints1"][inl]).norm(dim=1)
+        assert float(err.median()) < 2.0
+
+    def test_zero_keypoints_match_zero(self, feat):
+        matcher = LocalFeatureMatcher(feat, DescriptorMatcher("smnn", 0.95))
+        flat = torch.full((1, 1, 64, 64), 0.3)
+        out = matcher({"image0": flat, "image1": torch.rand(1, 1, 64, 64)})
+        assert out["keypoints0"].shape[0] == 0
+
+    def test_custom_networks(self):
+        f = SobelNetDesNet(pretrained=False, sobelnet=SobelNet(kernel_size=3),
+                           desnet=DesNet(layers=((16, 3, 2), (32, 3, 2), (64, 3, 2))), num_features=32)
+        _, _, d = f(torch.rand(1, 1, 64, 64))
+        assert d.shape == (1, 32, 64)

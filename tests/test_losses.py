@@ -1,0 +1,170 @@
+import math
+
+import torch
+
+from kornia_sobelnet.losses import (
+    circle_loss,
+    corner_point_map,
+    cross_view_gaussian_loss,
+    edge_mask,
+    gaussian_kernel,
+    gaussian_loss,
+    gaussian_loss_point,
+    gaussian_score,
+    multiscale_gaussian_loss,
+    normalized_weights,
+    warp_to,
+)
+from kornia_sobelnet.ops import sobel_magnitude
+
+
+def _blob(h, w, cy, cx, sigma):
+    y, x = torch.meshgrid(torch.arange(h).float(), torch.arange(w).float(), indexing="ij")
+    return torch.exp(-((y - cy) ** 2 + (x - cx) ** 2) / (2 * sigma**2))[None, None]
+
+
+def _square_image(h=64, w=64, y0=20, x0=20):
+    img = torch.zeros(1, 1, h, w)
+    img[..., y0:, x0:] = 1.0  # a corner at (y0, x0) with edges going right and down
+    return img
+
+
+class TestGaussianScore:
+    def test_kernel_centre_is_one(self):
+        k = gaussian_kernel(6)
+        assert k.shape == (13, 13) and float(k[6, 6]) == 1.0 and float(k.max()) == 1.0
+        assert math.isclose(float(k[6, 12]), math.exp(-2.0), rel_tol=1e-5)  # sigma = r / 2
+
+    def test_sharp_peak_beats_mass_spread_along_edge(self):
+        k = gaussian_kernel(4)
+        peak = torch.zeros(1, 1, 32, 32)
+        peak[..., 16, 16] = 9.0
+        edge = torch.zeros(1, 1, 32, 32)
+        edge[..., 16, 12:21] = 1.0  # the same mass (9) along a 9 px edge
+        gs_peak, gs_edge = gaussian_score(peak, k), gaussian_score(edge, k)
+        assert float(gs_peak[..., 16, 16]) > 5 * float(gs_edge[..., 16, 16])
+        lp_peak, lp_edge = gaussian_loss_point(peak, k), gaussian_loss_point(edge, k)
+        assert float(lp_peak[..., 16, 16]) < 1e-6 < 0.5 < float(lp_edge[..., 16, 16])
+
+    def test_corner_scores_higher_than_edge_on_sobel_map(self):
+        """Fig. 3c/d: with a score map equal to the Sobel edges of a square, the corner has the best score."""
+        p = sobel_magnitude(_square_image())
+        for r in (4, 6, 8):
+            gs = gaussian_score(p, gaussian_kernel(r))
+            corner = float(gs[..., 19:21, 19:21].max())
+            mid_edge = float(gs[..., 19:21, 40:44].max())
+            assert corner > mid_edge, f"r={r}: corner {corner} <= edge {mid_edge}"
+
+    def test_zero_mass_no_nan(self):
+        z = torch.zeros(2, 1, 32, 32, requires_grad=True)
+        img = torch.rand(2, 1, 32, 32)
+        h = torch.eye(3).expand(2, 3, 3).clone()
+        loss = multiscale_gaussian_loss(z, z, h, img, img)
+        assert torch.isfinite(loss)
+        loss.backward()
+        assert bool(torch.isfinite(z.grad).all())
+        assert bool(torch.isfinite(gaussian_loss_point(torch.zeros(1, 1, 16, 16), gaussian_kernel(4))).all())
+
+
+class TestCornerMapAndWeights:
+    def test_flat_map_is_all_corners(self):
+        flat = torch.ones(1, 1, 20, 20)
+        assert bool((corner_point_map(flat, 5) == 1).all())
+
+    def test_mask_before_nms_keeps_corner_inside_mask(self):
+        gs = torch.zeros(1, 1, 20, 20)
+        gs[..., 10, 10] = 1.0  # a strong maximum outside the mask
+        gs[..., 10, 12] = 0.5  # a weaker one inside
+        mask = torch.zeros_like(gs)
+        mask[..., :, 12:] = 1
+        assert corner_point_map(gs, 5)[..., 10, 12] == 0  # suppressed by the masked-out peak
+        assert corner_point_map(gs, 5, mask)[..., 10, 12] == 1
+
+    def test_edge_mask_threshold(self):
+        img = _square_image()
+        m = edge_mask(img, 0.5)
+        assert m[..., 30, 19:21].sum() == 2 and m[..., 40, 40] == 0 and m[..., 5, 5] == 0
+
+    def test_weights_normalised(self):
+        gs = torch.rand(2, 1, 16, 16)
+        corners = (torch.rand(2, 1, 16, 16) > 0.9).float()
+        w = normalized_weights(gs, corners)
+        torch.testing.assert_close(w.flatten(1).sum(1), torch.ones(2))
+        assert bool((w[corners == 0] == 0).all())
+        lp = torch.full_like(gs, 0.25)
+        torch.testing.assert_close(gaussian_loss(lp, w), torch.full((2,), 0.25))
+
+
+class TestCrossView:
+    def test_warp_roundtrip(self):
+        x = _blob(48, 64, 24, 30, 3.0)
+        h = torch.tensor([[[0.95, 0.05, 3.0], [-0.04, 1.02, -2.0], [1e-4, 0.0, 1.0]]])
+        back = warp_to(warp_to(x, h, (48, 64)), torch.linalg.inv(h), (48, 64))
+        err = (back - x)[..., 10:-10, 10:-10].abs()
+        assert float(err.max()) < 0.05 and float(err.mean()) < 0.005  # two bilinear resamplings of a 3 px blob
+
+    def test_gradient_moves_blurred_peak_to_corner(self):
+        """View 1 has a sharp peak at the corner; view 0's blurred peak, 3 px off, moves onto it."""
+        img = _square_image(48, 48, 24, 24)
+        target = torch.zeros(1, 1, 48, 48)
+        target[..., 24, 24] = 1.0
+        logits = torch.log(_blob(48, 48, 24, 27, 3.0) + 1e-3).requires_grad_(True)
+        opt = torch.optim.Adam([logits], lr=0.05)
+        h = torch.eye(3)[None]
+        start = float(torch.exp(logits.detach())[..., 24, 24] / torch.exp(logits.detach())[..., 24, 27])
+        for _ in range(60):
+            opt.zero_grad()
+            loss = cross_view_gaussian_loss(torch.exp(logits), target, h, img, img, radius=4, alpha=0.1)
+            loss.backward()
+            opt.step()
+        p = torch.exp(logits.detach())
+        assert start < 1.0 < float(p[..., 24, 24] / p[..., 24, 27])
+        yx = divmod(int(p.flatten().argmax()), 48)
+        assert yx == (24, 24)
+
+    def test_literal_eq4_order_available(self):
+        img = _square_image()
+        s = torch.rand(1, 1, 64, 64)
+        h = torch.eye(3)[None]
+        a = cross_view_gaussian_loss(s, s, h, img, img, radius=4, mask_before_nms=False)
+        b = cross_view_gaussian_loss(s, s, h, img, img, radius=4, mask_before_nms=True)
+        assert torch.isfinite(a) and torch.isfinite(b)
+
+
+def _circle_reference(sim, m, gamma):
+    n = sim.shape[0]
+    out = []
+    for s in (sim, sim.t()):
+        for i in range(n):
+            sp = float(s[i, i])
+            ap = max(0.0, 1 + m - sp)
+            acc = 0.0
+            for j in range(n):
+                if j == i:
+                    continue
+                sn = float(s[i, j])
+                an = max(0.0, sn + m)
+                acc += math.exp(gamma * an * (sn - m))
+            out.append(math.log(1 + acc * math.exp(-gamma * ap * (sp - (1 - m)))))
+    return sum(out) / len(out)
+
+
+class TestCircleLoss:
+    def test_matches_loop_reference(self):
+        for gamma, m in ((1.0, 0.1), (32.0, 0.25)):
+            f0 = torch.nn.functional.normalize(torch.randn(40, 16), dim=1)
+            f1 = torch.nn.functional.normalize(f0 + 0.5 * torch.randn(40, 16), dim=1)
+            sim = (f0 @ f1.T).double()
+            assert math.isclose(float(circle_loss(sim, m, gamma)), _circle_reference(sim, m, gamma), rel_tol=1e-9)
+
+    def test_better_descriptors_lower_loss(self):
+        f = torch.nn.functional.normalize(torch.randn(40, 32), dim=1)
+        good = circle_loss(f @ f.T, 0.1, 16.0)
+        bad = circle_loss(f @ torch.nn.functional.normalize(torch.randn(40, 32), dim=1).T, 0.1, 16.0)
+        assert float(good) < float(bad)
+
+    def test_gradient_and_small_n(self):
+        sim = torch.rand(5, 5, requires_grad=True)
+        circle_loss(sim).backward()
+        assert bool(torch.isfinite(sim.grad).all())
+        assert float(circle_loss(torch.ones(1, 1))) == 0.0

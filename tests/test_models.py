@@ -1,0 +1,97 @@
+import pytest
+import torch
+
+from kornia_sobelnet import DesNet, SobelNet, WeightsNotFoundError
+from kornia_sobelnet.weights import save_weights
+
+
+class TestSobelNet:
+    def test_smoke_cardinality(self):
+        net = SobelNet().eval()
+        for shape in [(1, 1, 64, 80), (3, 1, 33, 47)]:
+            out = net(torch.rand(shape))
+            assert out.shape == shape
+            assert bool((out >= 0).all())
+
+    def test_macs_match_table_iv(self, capsys):
+        macs = SobelNet().macs(480, 640)
+        print(f"SobelNet MACs at 640x480: {macs / 1e9:.3f} G (paper Table IV: 1.889 G)")
+        # floor() of the 1/sqrt(2) level size makes it 0.05% smaller than the paper's 1 + 1/2 + 1/4 count
+        assert macs == pytest.approx(1.889e9, rel=2e-3)
+        assert SobelNet(kernel_size=3).macs(480, 640) < 0.4 * macs
+
+    def test_exceptions(self):
+        net = SobelNet()
+        with pytest.raises(ValueError, match="channel"):
+            net(torch.rand(1, 3, 32, 32))
+        with pytest.raises(ValueError, match="at least"):
+            net(torch.rand(1, 1, 10, 32))
+        with pytest.raises(ValueError, match="NaN"):
+            net(torch.full((1, 1, 32, 32), float("nan")))
+        with pytest.raises(TypeError, match="floating"):
+            net(torch.zeros(1, 1, 32, 32, dtype=torch.uint8))
+        with pytest.raises(ValueError, match="unknown SobelNet options"):
+            SobelNet(channel=8)
+
+    def test_gradcheck(self):
+        net = SobelNet(channels=2).double()
+        x = torch.rand(1, 1, 16, 16, dtype=torch.float64, requires_grad=True)
+        assert torch.autograd.gradcheck(net, (x,), eps=1e-6, atol=1e-4, fast_mode=True)
+
+    def test_pretrained_without_packaged_weights_raises(self, monkeypatch):
+        import kornia_sobelnet.weights as w
+
+        monkeypatch.setattr(w, "packaged_weights", lambda name: None)
+        with pytest.raises(WeightsNotFoundError, match="train.py"):
+            SobelNet(pretrained=True)
+
+    def test_from_pretrained_roundtrip(self, tmp_path):
+        net = SobelNet(kernel_size=3).eval()
+        path = save_weights(tmp_path / "s.pth", net.state_dict(), net.conf)
+        net2 = SobelNet.from_pretrained(path)
+        assert net2.conf["kernel_size"] == 3
+        x = torch.rand(1, 1, 32, 40)
+        torch.testing.assert_close(net(x), net2(x))
+
+    def test_weights_file_must_hold_tensors_only(self, tmp_path):
+        import argparse
+
+        torch.save({"state_dict": {}, "obj": argparse.Namespace(code="not a tensor")}, tmp_path / "bad.pth")
+        with pytest.raises(Exception, match="(?i)weights_only|unpickl|global"):
+            SobelNet.from_pretrained(tmp_path / "bad.pth")
+
+
+class TestDesNet:
+    def test_smoke_cardinality_and_norm(self):
+        net = DesNet().eval()
+        out = net(torch.rand(2, 1, 64, 81))
+        assert out.shape == (2, 128, 8, 11)
+        torch.testing.assert_close(out.norm(dim=1), torch.ones(2, 8, 11))
+
+    def test_macs_and_receptive_field(self):
+        net = DesNet()
+        macs = net.macs(480, 640)
+        print(f"DesNet MACs at 640x480: {macs / 1e9:.3f} G (paper Table IV: 4.819 G), receptive field "
+              f"{net.receptive_field()} px")
+        assert macs == pytest.approx(4.819e9, rel=1e-3)
+        assert net.receptive_field() == 75
+        assert net.stride == 8 and net.dim == 128
+
+    def test_describe(self):
+        net = DesNet().eval()
+        img = torch.rand(1, 1, 64, 64)
+        kp = torch.tensor([[[16.0, 24.0], [0.0, 0.0]]])
+        d = net.describe(img, kp)
+        assert d.shape == (1, 2, 128)
+        torch.testing.assert_close(d[0, 0], net(img)[0, :, 3, 2])  # (16, 24) is exactly cell (row 3, col 2)
+
+    def test_exceptions(self):
+        with pytest.raises(ValueError, match="channel"):
+            DesNet()(torch.rand(1, 3, 64, 64))
+        with pytest.raises(ValueError, match="4 dims"):
+            DesNet()(torch.rand(64, 64))
+
+    def test_gradcheck(self):
+        net = DesNet(layers=((4, 3, 2), (4, 3, 1), (4, 5, 1))).double()
+        x = torch.rand(1, 1, 16, 16, dtype=torch.float64, requires_grad=True)
+        assert torch.autograd.gradcheck(net, (x,), eps=1e-6, atol=1e-4, fast_mode=True)

@@ -1,0 +1,84 @@
+import numpy as np
+import pytest
+import torch
+
+from kornia_sobelnet.ops import check_image, sample_descriptors, sobel_magnitude, to_gray_tensor
+
+
+class TestSobelMagnitude:
+    def test_eq1_value(self):
+        img = torch.zeros(1, 1, 8, 8)
+        img[..., :, 4:] = 1.0  # vertical step edge between columns 3 and 4
+        m = sobel_magnitude(img)
+        # |filter_x| response next to a unit step is 1 + 2 + 1 = 4, filter_y is 0 (eq. 1)
+        torch.testing.assert_close(m[0, 0, 2:6, 3], torch.full((4,), 4.0), atol=1e-3, rtol=0)
+        assert m[0, 0, 4, 0] < 1e-2 and m[0, 0, 4, 7] < 1e-2
+
+    def test_diagonal(self):
+        img = torch.zeros(1, 1, 9, 9)
+        img[..., 5:, :] = 1.0
+        img[..., :, 5:] = 1.0
+        m = sobel_magnitude(img)
+        gx, gy = 1.0 + 2.0 + 0.0, 1.0 + 2.0 + 0.0  # corner pixel (4, 4): partial overlap of both kernels
+        assert m[0, 0, 4, 4] == pytest.approx(float(np.hypot(gx, gy)), abs=1e-3)
+
+
+class TestCheckImage:
+    @pytest.mark.parametrize(
+        "x, err, msg",
+        [
+            (np.zeros((1, 1, 32, 32), np.float32), TypeError, "torch.Tensor"),
+            (torch.zeros(32, 32), ValueError, "4 dims"),
+            (torch.zeros(1, 3, 32, 32), ValueError, "channel"),
+            (torch.zeros(1, 1, 32, 32, dtype=torch.uint8), TypeError, "floating point"),
+            (torch.zeros(1, 1, 8, 64), ValueError, "at least 16x16"),
+            (torch.full((1, 1, 32, 32), float("nan")), ValueError, "NaN"),
+            (torch.full((1, 1, 32, 32), float("inf")), ValueError, "Inf"),
+        ],
+    )
+    def test_errors(self, x, err, msg):
+        with pytest.raises(err, match=msg):
+            check_image(x)
+
+
+class TestToGray:
+    def test_layouts_agree(self):
+        rgb = (torch.rand(40, 50, 3) * 255).to(torch.uint8)
+        ref = to_gray_tensor(rgb.numpy())
+        assert ref.shape == (1, 1, 40, 50) and ref.dtype == torch.float32
+        torch.testing.assert_close(to_gray_tensor(rgb.permute(2, 0, 1).float() / 255), ref, atol=1e-6, rtol=0)
+        torch.testing.assert_close(to_gray_tensor(rgb.numpy().astype(np.float32) / 255), ref, atol=1e-6, rtol=0)
+        gray = to_gray_tensor(rgb[..., 0].numpy())
+        torch.testing.assert_close(gray, rgb[None, None, :, :, 0].float() / 255)
+
+    @pytest.mark.parametrize(
+        "x, err, msg",
+        [
+            ("image.png", TypeError, "numpy array or a torch.Tensor"),
+            (np.zeros((4, 5, 6, 7)), ValueError, "one image"),
+            (np.zeros((10, 10, 2)), ValueError, "channels"),
+            (np.full((20, 20), 200.0), ValueError, r"\[0, 1\]"),
+            (np.zeros((20, 20), np.complex64), TypeError, "dtype"),
+        ],
+    )
+    def test_errors(self, x, err, msg):
+        with pytest.raises(err, match=msg):
+            to_gray_tensor(x)
+
+
+class TestSampleDescriptors:
+    def test_pixel_centre_convention_hand_computed(self):
+        # map of stride 8: cell (i, j) sits on image pixel (8j, 8i). Point (12, 4) is half way between
+        # columns 1 and 2 and half way between rows 0 and 1.
+        m = torch.tensor([[[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]], [[1.0, 1.0, 1.0], [1.0, 1.0, 1.0]]])[None]
+        out = sample_descriptors(m, torch.tensor([[[12.0, 4.0], [16.0, 0.0]]]), stride=8)
+        # bilinear: 0.25 * (2 + 3 + 5 + 6) = 4 ; second channel 1 -> normalised (4, 1) / sqrt(17)
+        torch.testing.assert_close(out[0, 0], torch.tensor([4.0, 1.0]) / 17**0.5)
+        # exactly on cell (0, 2): value 3 and 1
+        torch.testing.assert_close(out[0, 1], torch.tensor([3.0, 1.0]) / 10**0.5)
+        assert out.shape == (1, 2, 2)
+
+    def test_unit_norm(self):
+        m = torch.randn(2, 16, 5, 6)
+        out = sample_descriptors(m, torch.rand(2, 7, 2) * 40, stride=8)
+        torch.testing.assert_close(out.norm(dim=-1), torch.ones(2, 7))

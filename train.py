@@ -1,0 +1,32 @@
+"""Train SobelNet (``python train.py stage=detector``) or DesNet (``python train.py stage=descriptor``).
+
+Only composes the Hydra config and instantiates what it names; see conf/ and docs/training.md.
+"""
+
+import hydra
+import pytorch_lightning as pl
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from kornia_sobelnet.training.utils import resolve_ckpt_path
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="train")
+def main(cfg: DictConfig) -> None:
+    pl.seed_everything(cfg.seed, workers=True)
+    datamodule = instantiate(cfg.data)
+    model = instantiate(cfg.model)
+    callbacks = [instantiate(c) for c in cfg.get("callbacks", {}).values()]
+    loggers = [instantiate(lg) for lg in cfg.get("logger", {}).values()]
+    trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    ckpt = resolve_ckpt_path(cfg.ckpt_path, cfg.paths.output_dir)
+    if trainer.is_global_zero:
+        print(OmegaConf.to_yaml(cfg.model, resolve=True) if cfg.get("print_config") else "", end="")
+        print(f"[{cfg.stage.name}] outputs: {cfg.paths.output_dir}" + (f" | resuming from {ckpt}" if ckpt else ""))
+    trainer.fit(model, datamodule=datamodule, ckpt_path=ckpt)
+    if trainer.is_global_zero:
+        print(f"[{cfg.stage.name}] exported weights: {cfg.paths.output_dir}/{cfg.stage.export}")
+
+
+if __name__ == "__main__":
+    main()
