@@ -1,0 +1,181 @@
+r"""``kornia-sobelnet bench homography|multiview|speed``: Markdown on stdout, JSON + plots in ``--out``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import torch
+
+from .extractors import DEFAULT_METHODS, METHODS, PeerUnavailable, build_extractor
+
+__all__ = ["add_bench_parser", "markdown_table"]
+
+
+def markdown_table(header: list[str], rows: list[list]) -> str:
+    def fmt(v):
+        if isinstance(v, float):
+            return f"{v:.2f}"
+        return str(v)
+
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(fmt(v) for v in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _methods(arg: str) -> list[str]:
+    names = [m.strip() for m in arg.split(",") if m.strip()]
+    unknown = [m for m in names if m not in METHODS]
+    if unknown:
+        raise ValueError(f"unknown method(s) {unknown}; known: {', '.join(METHODS)}")
+    return names
+
+
+def _build(names: list[str], args) -> tuple[list, dict[str, str]]:
+    extractors, skipped = [], {}
+    for n in names:
+        try:
+            extractors.append(build_extractor(n, args.max_keypoints, nms_size=args.nms_size, weights=args.weights))
+        except PeerUnavailable as e:
+            skipped[n] = str(e)
+    return extractors, skipped
+
+
+def _report_skipped(skipped: dict[str, str]) -> str:
+    return "\n".join(f"skipped {k}: {v}" for k, v in skipped.items())
+
+
+def _header(args, what: str) -> str:
+    return (f"# bench {what} | {time.strftime('%Y-%m-%d %H:%M')} | torch {torch.__version__}, "
+            f"{torch.get_num_threads()} threads, {platform.processor() or platform.machine()}")
+
+
+def cmd_homography(args) -> None:
+    from .homography import evaluate_homography, read_sequences, summarize, to_json
+    from .plots import plot_mma, plot_speed_accuracy
+
+    torch.set_num_threads(args.threads)
+    pairs = read_sequences(args.root)
+    extractors, skipped = _build(_methods(args.methods), args)
+    results = evaluate_homography(extractors, pairs, progress=not args.no_progress)
+    summary = summarize(results)
+    print(_header(args, "homography"))
+    print(f"{len(pairs)} pairs from {args.root}; max {args.max_keypoints} keypoints, NMS {args.nms_size} (SobelNet), "
+          "mutual-NN matching, RANSAC 3 px")
+    rows = []
+    for m, by_split in summary.items():
+        for split, s in by_split.items():
+            rows.append([m, split, s["pairs"], s["rep"], s["ms"], s["mma1"], s["mma3"], s["mma5"], s["h1"], s["h3"],
+                         s["h5"], s["kpts"], s["time_ms"]])
+    print(markdown_table(["method", "split", "pairs", "%Rep@3", "%M.S@5", "%MMA@1", "%MMA@3", "%MMA@5", "H@1", "H@3",
+                          "H@5", "kpts", "ms/img"], rows))
+    if skipped:
+        print(_report_skipped(skipped))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "homography.json").write_text(json.dumps({"summary": summary, "pairs": to_json(results),
+                                                     "skipped": skipped}, indent=1))
+    written = [out / "homography.json"]
+    written += plot_mma(summary, out / "homography_mma.png")
+    written += plot_speed_accuracy(summary, out / "homography_speed_accuracy.png")
+    print("wrote " + ", ".join(str(p) for p in written))
+
+
+def cmd_multiview(args) -> None:
+    from .multiview import evaluate_multiview, summarize_multiview, to_json
+
+    torch.set_num_threads(args.threads)
+    root = Path(args.root)
+    scenes = [root] if (root / "cameras.json").is_file() else sorted(p for p in root.iterdir()
+                                                                      if (p / "cameras.json").is_file())
+    if not scenes:
+        raise FileNotFoundError(f"no cameras.json under {root}")
+    extractors, skipped = _build(_methods(args.methods), args)
+    results = evaluate_multiview(extractors, scenes, args.max_angle, progress=not args.no_progress)
+    summary = summarize_multiview(results)
+    print(_header(args, "multiview"))
+    print(f"scenes: {', '.join(s.name for s in scenes)}; pairs with relative rotation <= {args.max_angle} deg; "
+          f"max {args.max_keypoints} keypoints, NMS {args.nms_size} (SobelNet), MNN + ratio 0.9")
+    rows = []
+    for m, by_scene in summary.items():
+        for scene, s in by_scene.items():
+            rows.append([m, scene, s["pairs"], s["auc5"], s["auc10"], s["auc20"], s["f_recall"],
+                         f"{s['inlier']:.2f} ({s['inlier_m']:.2f})", f"{s['corrs']:.0f} ({s['corrs_m']:.0f})",
+                         s["kpts"]])
+    print(markdown_table(["method", "scene", "pairs", "AUC@5", "AUC@10", "AUC@20", "%F-recall", "%Inlier(-m)",
+                          "#Corrs(-m)", "kpts"], rows))
+    if skipped:
+        print(_report_skipped(skipped))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "multiview.json").write_text(json.dumps({"summary": summary, "pairs": to_json(results),
+                                                    "skipped": skipped}, indent=1))
+    print(f"wrote {out / 'multiview.json'}")
+
+
+def cmd_speed(args) -> None:
+    from dataclasses import asdict
+
+    from .speed import run_speed
+
+    sizes = [tuple(int(v) for v in s.lower().split("x"))[::-1] for s in args.sizes.split(",")]
+    skipped: dict[str, str] = {}
+    rows = run_speed(_methods(args.methods), sizes, args.max_keypoints, args.threads, args.warmup, args.repeats,
+                     args.batch, args.device, args.precision, args.weights, args.nms_size, skipped)
+    print(_header(args, "speed") + f" | device {args.device}, {args.precision}, batch {args.batch}")
+    print(markdown_table(["method", "part", "size", "batch", "median ms", "ms/image", "x SIFT", "GMACs",
+                          "peak RSS MB"],
+                         [[r.method, r.part, r.size, r.batch, r.median_ms, r.ms_per_image,
+                           "-" if r.ratio_to_sift is None else r.ratio_to_sift,
+                           "-" if r.gmacs is None else r.gmacs, "-" if r.peak_mb is None else r.peak_mb]
+                          for r in rows]))
+    ext = {r.size: r.ms_per_image for r in rows if r.method == "sobelnet" and r.part == "extract"}
+    if len(ext) >= 2:
+        (s0, t0), (s1, t1) = list(ext.items())[0], list(ext.items())[-1]
+        print(f"scaling: sobelnet extract {s1} / {s0} = {t1 / t0:.2f}x")
+    if skipped:
+        print(_report_skipped(skipped))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "speed.json").write_text(json.dumps({"rows": [asdict(r) for r in rows], "skipped": skipped}, indent=1))
+    print(f"wrote {out / 'speed.json'}")
+
+
+def add_bench_parser(sub) -> None:
+    bench = sub.add_parser("bench", help="the paper's benchmarks, peers side by side").add_subparsers(
+        dest="bench", required=True)
+
+    def common(p: argparse.ArgumentParser, max_kp: int, nms: int) -> None:
+        p.add_argument("--methods", default=",".join(DEFAULT_METHODS),
+                       help=f"comma-separated, from: {', '.join(METHODS)}")
+        p.add_argument("--max-keypoints", type=int, default=max_kp)
+        p.add_argument("--nms-size", type=int, default=nms, help="SobelNet NMS window")
+        p.add_argument("--weights", default=None, help="SobelNet/DesNet weights folder (default: packaged)")
+        p.add_argument("--threads", type=int, default=2)
+        p.add_argument("--out", default="bench_out", help="folder for JSON and plots")
+        p.add_argument("--no-progress", action="store_true")
+
+    p = bench.add_parser("homography", help="HPatches-layout folder: Rep, M.S, MMA, homography accuracy")
+    p.add_argument("root")
+    common(p, 5000, 15)
+    p.set_defaults(func=cmd_homography)
+
+    p = bench.add_parser("multiview", help="scenes with cameras.json: pose AUC, F recall, inliers")
+    p.add_argument("root")
+    common(p, 5000, 3)
+    p.add_argument("--max-angle", type=float, default=30.0, help="pairs with relative rotation up to this (deg)")
+    p.set_defaults(func=cmd_multiview)
+
+    p = bench.add_parser("speed", help="median time per image, MACs, peak memory")
+    common(p, 2048, 15)
+    p.set_defaults(methods="sobelnet,sift,orb,xfeat")
+    p.add_argument("--sizes", default="640x480,1280x960", help="WxH list")
+    p.add_argument("--warmup", type=int, default=3)
+    p.add_argument("--repeats", type=int, default=10)
+    p.add_argument("--batch", type=int, default=1, help="images per SobelNet call (throughput)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--precision", default="fp32", choices=["fp32", "fp16", "bf16"])
+    p.set_defaults(func=cmd_speed)

@@ -1,0 +1,150 @@
+r"""The paper's Table I protocol on any folder in HPatches layout (``1.png`` + ``k.png`` + ``H_1_k``).
+
+Per pair, with both keypoint sets restricted to the shared view (each set's points that land inside the other
+image): %Rep (3 px, mutual nearest keypoints, / min count), %M.S (mutual-NN descriptor matches correct at 5 px,
+/ min count), %MMA at 1..10 px (correct / all mutual-NN matches), the keypoint count in the shared view, and the
+homography accuracy: mean corner error of a RANSAC (3 px) fit on the matches, <= 1 / 3 / 5 px.
+Sequences are split by name (an ``hpatches_`` prefix is ignored): ``v_*`` viewpoint, ``i_*`` illumination,
+anything else ``other``; ``all`` is every pair.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..io import read_image
+from ..metrics import corner_error, match_errors, repeatability, shared_view
+from .extractors import Extractor, Features
+from .matching import find_homography, mutual_nn
+
+__all__ = ["HomographyPair", "read_sequences", "evaluate_pair", "evaluate_homography", "summarize", "THRESHOLDS"]
+
+THRESHOLDS = list(range(1, 11))
+
+
+@dataclass
+class HomographyPair:
+    sequence: str
+    image0: Path
+    image1: Path
+    H: np.ndarray
+
+    @property
+    def split(self) -> str:
+        name = self.sequence.removeprefix("hpatches_")
+        return "v" if name.startswith("v_") else "i" if name.startswith("i_") else "other"
+
+
+def read_sequences(root: str | Path) -> list[HomographyPair]:
+    """All (1, k) pairs of every sequence folder under ``root`` (sorted); a folder without pairs is ignored."""
+    root = Path(root)
+    if not root.is_dir():
+        raise FileNotFoundError(f"not a folder: {root}")
+    pairs = []
+    for seq in sorted(p for p in root.iterdir() if p.is_dir()):
+        ref = next((seq / f"1{ext}" for ext in (".png", ".ppm", ".jpg") if (seq / f"1{ext}").is_file()), None)
+        if ref is None:
+            continue
+        for hfile in sorted(seq.glob("H_1_*"), key=lambda p: int(p.name.split("_")[-1])):
+            k = hfile.name.split("_")[-1]
+            img = next((seq / f"{k}{ext}" for ext in (".png", ".ppm", ".jpg") if (seq / f"{k}{ext}").is_file()), None)
+            if img is not None:
+                pairs.append(HomographyPair(seq.name, ref, img, np.loadtxt(hfile).reshape(3, 3)))
+    if not pairs:
+        raise FileNotFoundError(f"no HPatches-layout pairs (1.png, k.png, H_1_k) under {root}")
+    return pairs
+
+
+@dataclass
+class PairResult:
+    method: str
+    sequence: str
+    split: str
+    pair: str
+    rep: float
+    ms: float
+    mma: list[float] = field(default_factory=list)
+    kpts: int = 0
+    matches: int = 0
+    h_error: float = float("inf")
+    time_s: float = 0.0
+
+
+def evaluate_pair(f0, f1, h_01: torch.Tensor, size0, size1) -> dict:
+    """Metrics of one pair from two Features (see the module docstring)."""
+    m0, m1 = shared_view(f0.keypoints, f1.keypoints, h_01, size0, size1)
+    rep, n = repeatability(f0.keypoints[m0], f1.keypoints[m1], h_01, size0, size1, 3.0)
+    s0 = Features(f0.keypoints[m0], f0.descriptors[m0], f0.scores[m0])
+    s1 = Features(f1.keypoints[m1], f1.descriptors[m1], f1.scores[m1])
+    pairs = mutual_nn(s0, s1)
+    err = match_errors(s0.keypoints, s1.keypoints, pairs, h_01, size1)
+    mma = [float((err <= t).float().mean()) if err.numel() else 0.0 for t in THRESHOLDS]
+    ms = float((err <= 5.0).sum()) / n if n else 0.0
+    all_pairs = mutual_nn(f0, f1)
+    h_est = find_homography(f0.keypoints[all_pairs[:, 0]], f1.keypoints[all_pairs[:, 1]])
+    h_err = float(corner_error(torch.from_numpy(h_est), h_01.double(), *size0)) if h_est is not None else float("inf")
+    return {"rep": rep, "ms": ms, "mma": mma, "kpts": n, "matches": int(pairs.shape[0]), "h_error": h_err}
+
+
+def evaluate_homography(extractors: list[Extractor], pairs: list[HomographyPair], progress: bool = True
+                        ) -> list[PairResult]:
+    from tqdm import tqdm
+
+    results: list[PairResult] = []
+    cache: dict[Path, torch.Tensor] = {}
+
+    def load(p: Path) -> torch.Tensor:
+        if p not in cache:
+            cache[p] = read_image(p)
+        return cache[p]
+
+    bar = tqdm(total=len(extractors) * len(pairs), desc="homography", unit="pair", disable=not progress)
+    for ex in extractors:
+        feats: dict[Path, tuple] = {}
+        for pair in pairs:
+            for p in (pair.image0, pair.image1):
+                if p not in feats:
+                    img = load(p)
+                    t0 = time.perf_counter()
+                    f = ex(img)
+                    feats[p] = (f, time.perf_counter() - t0, (img.shape[-1], img.shape[-2]))
+            (f0, t0_, size0), (f1, t1_, size1) = feats[pair.image0], feats[pair.image1]
+            r = evaluate_pair(f0, f1, torch.from_numpy(pair.H).float(), size0, size1)
+            results.append(PairResult(ex.name, pair.sequence, pair.split, f"1-{pair.image1.stem}",
+                                      time_s=(t0_ + t1_) / 2, **r))
+            bar.update(1)
+    bar.close()
+    return results
+
+
+def summarize(results: list[PairResult]) -> dict[str, dict[str, dict[str, float]]]:
+    """method -> split (v / i / other / all) -> mean metrics (percent) over pairs."""
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for method in dict.fromkeys(r.method for r in results):
+        rs = [r for r in results if r.method == method]
+        out[method] = {}
+        for split in ["v", "i", "other", "all"]:
+            sub = rs if split == "all" else [r for r in rs if r.split == split]
+            if not sub:
+                continue
+            mma = np.mean([r.mma for r in sub], axis=0)
+            herr = np.array([r.h_error for r in sub])
+            out[method][split] = {
+                "pairs": len(sub), "rep": 100 * np.mean([r.rep for r in sub]), "ms": 100 * np.mean([r.ms for r in sub]),
+                "mma1": 100 * mma[0], "mma3": 100 * mma[2], "mma5": 100 * mma[4],
+                "mma_curve": [100 * v for v in mma],
+                "kpts": float(np.mean([r.kpts for r in sub])),
+                "h1": 100 * float(np.mean(herr <= 1)), "h3": 100 * float(np.mean(herr <= 3)),
+                "h5": 100 * float(np.mean(herr <= 5)),
+                "time_ms": 1000 * float(np.mean([r.time_s for r in sub])),
+            }
+    return out
+
+
+def to_json(results: list[PairResult]) -> list[dict]:
+    return [asdict(r) for r in results]

@@ -1,0 +1,51 @@
+r"""The one matcher and the robust estimators every method goes through in the benchmarks."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..metrics import mutual_nn_pairs
+from .extractors import Features
+
+__all__ = ["descriptor_distances", "mutual_nn", "ratio_mnn", "find_homography", "to_np"]
+
+
+def to_np(x: torch.Tensor) -> np.ndarray:
+    return x.detach().cpu().double().numpy()
+
+
+def descriptor_distances(f0: Features, f1: Features) -> torch.Tensor:
+    """(N0, N1) L2 distances of float descriptors, Hamming distances of binary (uint8) ones."""
+    if f0.binary:
+        a = np.unpackbits(f0.descriptors.numpy(), axis=1).astype(np.float32)
+        b = np.unpackbits(f1.descriptors.numpy(), axis=1).astype(np.float32)
+        ta, tb = torch.from_numpy(a), torch.from_numpy(b)
+        return ta @ (1 - tb).T + (1 - ta) @ tb.T
+    return torch.cdist(f0.descriptors.float(), f1.descriptors.float())
+
+
+def mutual_nn(f0: Features, f1: Features) -> torch.Tensor:
+    """Mutual nearest-neighbour matches (K, 2)."""
+    return mutual_nn_pairs(descriptor_distances(f0, f1))
+
+
+def ratio_mnn(f0: Features, f1: Features, ratio: float = 0.9) -> torch.Tensor:
+    """Mutual nearest neighbours that also pass Lowe's ratio test (FM-Bench pipeline)."""
+    d = descriptor_distances(f0, f1)
+    pairs = mutual_nn_pairs(d)
+    if pairs.shape[0] == 0 or d.shape[1] < 2:
+        return pairs
+    two = d.topk(2, dim=1, largest=False).values
+    ok = two[pairs[:, 0], 0] <= ratio * two[pairs[:, 0], 1]
+    return pairs[ok]
+
+
+def find_homography(p0: torch.Tensor, p1: torch.Tensor, threshold: float = 3.0) -> np.ndarray | None:
+    """OpenCV RANSAC homography (3 px, 10k iterations) or None with fewer than 4 matches / on failure."""
+    import cv2
+
+    if p0.shape[0] < 4:
+        return None
+    h, _ = cv2.findHomography(to_np(p0), to_np(p1), cv2.RANSAC, threshold, maxIters=10000, confidence=0.999)
+    return h

@@ -1,0 +1,65 @@
+r"""Plots of the benchmark results (matplotlib, optional: without it, no plot is written and nothing fails)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+__all__ = ["plot_mma", "plot_speed_accuracy"]
+
+
+def _plt():
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    return plt
+
+
+def plot_mma(summary: dict, path: Path) -> list[Path]:
+    """MMA vs threshold curves per method and split (as in the D2-Net / ASLFeat papers)."""
+    plt = _plt()
+    if plt is None:
+        return []
+    splits = [s for s in ("v", "i", "other", "all") if any(s in v for v in summary.values())]
+    fig, axes = plt.subplots(1, len(splits), figsize=(4.2 * len(splits), 3.6), squeeze=False)
+    names = {"v": "viewpoint", "i": "illumination", "other": "other", "all": "all"}
+    for ax, split in zip(axes[0], splits):
+        for method, by in summary.items():
+            if split in by:
+                curve = by[split]["mma_curve"]
+                ax.plot(range(1, len(curve) + 1), curve, marker="o", ms=3, label=method,
+                        lw=2.5 if method == "sobelnet" else 1.3)
+        ax.set_title(f"{names[split]} ({next(iter(summary.values())).get(split, {}).get('pairs', '?')} pairs)")
+        ax.set_xlabel("threshold [px]")
+        ax.set_ylim(0, 100)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("MMA [%]")
+    axes[0][-1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]
+
+
+def plot_speed_accuracy(summary: dict, path: Path) -> list[Path]:
+    """Extraction time per image vs MMA@3 over all pairs: up and to the left is better."""
+    plt = _plt()
+    if plt is None:
+        return []
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for method, by in summary.items():
+        s = by.get("all")
+        if s:
+            ax.scatter(s["time_ms"], s["mma3"], s=60)
+            ax.annotate(method, (s["time_ms"], s["mma3"]), textcoords="offset points", xytext=(5, 4), fontsize=8)
+    ax.set_xscale("log")
+    ax.set_xlabel("extraction time per image [ms], this machine")
+    ax.set_ylabel("MMA@3 [%] (all pairs)")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]
