@@ -22,7 +22,7 @@ __all__ = ["Keypoints", "detect_keypoints", "normalize_scores", "SobelNetDetecto
 detector_default_conf: dict[str, Any] = {
     "num_features": 2048,  # top-k slots per image (paper: 5k for HPatches / FM-Bench, 20k for ETH)
     "nms_size": 15,  # paper: 15 on HPatches, 3 on FM-Bench / ETH
-    "score_ratio": 0.01,  # zero scores below ratio * max (per image), Sec. III.A
+    "score_ratio": 0.001,  # zero scores below ratio * max (per image), Sec. III.A
     "border": 8,  # px removed on each side
     "subpixel": True,  # quadratic refinement of the integer peak
     "laf_scale": 16.0,  # scale written into the LAFs (SobelNet is single-scale)
@@ -68,7 +68,7 @@ def detect_keypoints(
     score: torch.Tensor,
     num_features: int = 2048,
     nms_size: int = 15,
-    score_ratio: float = 0.01,
+    score_ratio: float = 0.001,
     border: int = 8,
     subpixel: bool = True,
 ) -> Keypoints:

@@ -72,9 +72,9 @@ class SobelNetDesNet(LocalFeature):
     def __init__(
         self,
         pretrained: bool = True,
-        num_features: int = 2048,
-        nms_size: int = 15,
-        score_ratio: float = 0.01,
+        num_features: int = detector_default_conf["num_features"],
+        nms_size: int = detector_default_conf["nms_size"],
+        score_ratio: float = detector_default_conf["score_ratio"],
         sobelnet: SobelNet | None = None,
         desnet: DesNet | None = None,
         **conf: Any,

@@ -144,7 +144,20 @@ def cmd_speed(args) -> None:
     print(f"wrote {out / 'speed.json'}")
 
 
+def cmd_plot_log(args) -> None:
+    from .plots import plot_training_log
+
+    written = plot_training_log(args.csv, args.keys.split(","), args.out)
+    print("wrote " + ", ".join(map(str, written)) if written else "matplotlib is not installed: no plot written")
+
+
 def add_bench_parser(sub) -> None:
+    p = sub.add_parser("plot-log", help="plot metrics of a training run (runs/<stage>/<name>/logs/metrics.csv)")
+    p.add_argument("csv")
+    p.add_argument("--keys", default="train/loss,val/rep", help="comma-separated logged keys")
+    p.add_argument("--out", default="training_curve.png")
+    p.set_defaults(func=cmd_plot_log)
+
     bench = sub.add_parser("bench", help="the paper's benchmarks, peers side by side").add_subparsers(
         dest="bench", required=True)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["plot_mma", "plot_speed_accuracy"]
+__all__ = ["plot_mma", "plot_speed_accuracy", "plot_training_log"]
 
 
 def _plt():
@@ -60,6 +60,32 @@ def plot_speed_accuracy(summary: dict, path: Path) -> list[Path]:
     ax.set_ylabel("MMA@3 [%] (all pairs)")
     ax.grid(alpha=0.3)
     fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]
+
+
+def plot_training_log(csv_path: str | Path, keys: list[str], path: str | Path) -> list[Path]:
+    """Curves of logged metrics (Lightning CSVLogger ``metrics.csv``) against the global step."""
+    import csv
+
+    plt = _plt()
+    if plt is None:
+        return []
+    with open(csv_path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    fig, axes = plt.subplots(1, len(keys), figsize=(4.5 * len(keys), 3.4), squeeze=False)
+    for ax, key in zip(axes[0], keys):
+        pts = [(int(r["step"]), float(r[key])) for r in rows if r.get(key) not in (None, "")]
+        if pts:
+            xs, ys = zip(*pts)
+            ax.plot(xs, ys, marker="o" if len(pts) < 50 else None, ms=3)
+        ax.set_xlabel("step")
+        ax.set_title(key)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return [path]

@@ -29,7 +29,7 @@ def _eroded(valid: torch.Tensor, border: int) -> torch.Tensor:
 
 def _detect(score: torch.Tensor, valid: torch.Tensor, val: dict[str, Any]):
     return detect_keypoints(score * _eroded(valid, val.get("border", 8)), val["num_features"], val["nms_size"],
-                            val.get("score_ratio", 0.01), val.get("border", 8), subpixel=True)
+                            val.get("score_ratio", 0.0), val.get("border", 8), subpixel=True)
 
 
 def _size(t: torch.Tensor) -> tuple[int, int]:

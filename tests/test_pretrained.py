@@ -1,0 +1,51 @@
+"""The weights shipped in the package: they load offline and work on real photos."""
+
+import pytest
+import torch
+from kornia.geometry.transform import warp_perspective
+
+from kornia_sobelnet import SobelNetDesNet
+from kornia_sobelnet.matching import fit_geometry, match_descriptors
+from kornia_sobelnet.metrics import corner_error, warp_points
+
+pytestmark = pytest.mark.skipif(not SobelNetDesNet.has_packaged_weights(), reason="no packaged weights yet")
+
+
+@pytest.fixture(scope="module")
+def feat():
+    return SobelNetDesNet(pretrained=True, num_features=2048, nms_size=5).eval()
+
+
+def test_packaged_weights_load_without_download(feat, monkeypatch):
+    import torch.hub
+
+    def no_download(*a, **k):
+        raise AssertionError("tried to download")
+
+    monkeypatch.setattr(torch.hub, "load_state_dict_from_url", no_download)
+    f = SobelNetDesNet(pretrained=True)
+    assert f.sobelnet.head.weight.abs().sum() > 0
+
+
+def test_photo_and_warped_copy(feat, graffiti):
+    img = graffiti[0]
+    h = torch.tensor([[0.9, 0.08, 30.0], [-0.06, 0.95, 20.0], [1e-4, 5e-5, 1.0]])
+    warped = warp_perspective(img, h[None], img.shape[-2:], align_corners=True)
+    f0, f1 = feat.extract(img), feat.extract(warped)
+    assert f0["keypoints"].shape[0] > 1000 and f1["keypoints"].shape[0] > 800
+    idx = match_descriptors(f0["descriptors"], f1["descriptors"], "smnn", 0.95)
+    k0, k1 = f0["keypoints"][idx[:, 0]], f1["keypoints"][idx[:, 1]]
+    correct = (warp_points(h, k0) - k1).norm(dim=1) < 3.0
+    assert idx.shape[0] > 200 and correct.float().mean() > 0.6, (idx.shape[0], float(correct.float().mean()))
+    fit = fit_geometry(k0, k1, "homography", inl_th=3.0, max_iter=50)
+    assert fit.inliers.float().mean() > 0.5
+    assert float(corner_error(fit.model, h, img.shape[-1], img.shape[-2])) < 3.0
+
+
+def test_shipped_graffiti_pair(feat, graffiti):
+    img0, img1, h = graffiti
+    f0, f1 = feat.extract(img0), feat.extract(img1)
+    idx = match_descriptors(f0["descriptors"], f1["descriptors"], "smnn", 0.95)
+    fit = fit_geometry(f0["keypoints"][idx[:, 0]], f1["keypoints"][idx[:, 1]], "homography", 3.0, max_iter=50)
+    assert int(fit.inliers.sum()) >= 30
+    assert float(corner_error(fit.model, h, img0.shape[-1], img0.shape[-2])) < 10.0
