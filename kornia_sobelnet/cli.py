@@ -1,4 +1,4 @@
-r"""The ``kornia-sobelnet`` command: ``demo``, ``match``, ``extract``, ``bench`` and ``export``."""
+r"""The ``kornia-sobelnet`` command: ``demo``, ``match``, ``extract``, ``export``, ``bench`` and ``plot-log``."""
 
 from __future__ import annotations
 
@@ -123,6 +123,14 @@ def cmd_extract(args: argparse.Namespace) -> None:
     print(f"wrote {len(paths)} .npz files to {out}")
 
 
+def cmd_export(args: argparse.Namespace) -> None:
+    from .export import export_onnx
+
+    feat = build_feature(args.weights, args.max_keypoints, args.nms_size, "cpu")
+    for p in export_onnx(feat, args.out, args.opset):
+        print(f"wrote {p}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="kornia-sobelnet", description=__doc__)
     sub = parser.add_subparsers(dest="cmd", required=True)
@@ -149,6 +157,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True, help="output folder")
     _add_common(p)
     p.set_defaults(func=cmd_extract)
+
+    p = sub.add_parser("export", help="export the networks (onnx) for deployment")
+    p.add_argument("format", choices=["onnx"])
+    p.add_argument("--out", default="onnx", help="output folder (sobelnet.onnx, desnet.onnx)")
+    p.add_argument("--opset", type=int, default=18)
+    _add_common(p)
+    p.set_defaults(func=cmd_export)
 
     try:
         from .bench.cli import add_bench_parser

@@ -79,6 +79,10 @@ class DesNet(PretrainedMixin, nn.Module):
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         check_image(image)
+        return self.forward_unchecked(image)
+
+    def forward_unchecked(self, image: torch.Tensor) -> torch.Tensor:
+        """The computation of :meth:`forward` without the input checks (for export and tracing)."""
         return F.normalize(self.net(image), p=2, dim=1)
 
     def describe(self, image: torch.Tensor, keypoints: torch.Tensor) -> torch.Tensor:

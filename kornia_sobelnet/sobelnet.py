@@ -84,6 +84,10 @@ class SobelNet(PretrainedMixin, nn.Module):
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         check_image(image)
+        return self.forward_unchecked(image)
+
+    def forward_unchecked(self, image: torch.Tensor) -> torch.Tensor:
+        """The computation of :meth:`forward` without the input checks (for export and tracing)."""
         h, w = image.shape[-2:]
         feats = None
         for i, level in enumerate(image_pyramid(image, self.conf["scales"])):

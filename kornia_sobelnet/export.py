@@ -1,0 +1,90 @@
+r"""Deployment: ONNX export of SobelNet and DesNet, and an onnxruntime extraction path.
+
+The two networks are exported with dynamic height and width (``torch.onnx.export(..., dynamo=True)``); the
+keypoint selection and descriptor sampling stay in torch (:func:`~kornia_sobelnet.detector.detect_keypoints`,
+:func:`~kornia_sobelnet.ops.sample_descriptors`), so the onnxruntime path returns the same keypoints and descriptors
+as :meth:`SobelNetDesNet.extract` (tested). Needs the ``onnx`` extra: onnx, onnxruntime, onnxscript.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from .detector import detect_keypoints, detector_default_conf
+from .feature import SobelNetDesNet
+from .ops import ArrayLike, check_image, sample_descriptors, to_gray_tensor
+
+__all__ = ["export_onnx", "OnnxSobelNetDesNet"]
+
+
+class _Unchecked(nn.Module):
+    def __init__(self, net: nn.Module) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, image: torch.Tensor) -> torch.Tensor:
+        return self.net.forward_unchecked(image)
+
+
+def export_onnx(feat: SobelNetDesNet, out_dir: str | Path, opset: int = 18) -> tuple[Path, Path]:
+    """Write ``sobelnet.onnx`` (image -> score map) and ``desnet.onnx`` (image -> dense descriptors)."""
+    try:
+        import onnxscript  # noqa: F401
+    except ImportError as e:
+        raise ImportError("ONNX export needs: pip install 'kornia-sobelnet[onnx]'") from e
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    example = torch.rand(1, 1, 96, 128)
+    h, w = torch.export.Dim("height", min=32, max=8192), torch.export.Dim("width", min=32, max=8192)
+    paths = []
+    for name, net in (("sobelnet", feat.sobelnet), ("desnet", feat.desnet)):
+        path = out / f"{name}.onnx"
+        torch.onnx.export(_Unchecked(net).eval(), (example,), str(path), dynamo=True, input_names=["image"],
+                          output_names=["scores" if name == "sobelnet" else "descriptors"],
+                          dynamic_shapes={"image": {0: torch.export.Dim("batch", max=64), 2: h, 3: w}},
+                          opset_version=opset, verbose=False)
+        paths.append(path)
+    return paths[0], paths[1]
+
+
+class OnnxSobelNetDesNet:
+    r"""Extraction with onnxruntime: ``OnnxSobelNetDesNet(folder).extract(image)`` as :meth:`SobelNetDesNet.extract`.
+
+    Args:
+        folder: holds ``sobelnet.onnx`` and ``desnet.onnx`` (from ``kornia-sobelnet export onnx``).
+        providers: onnxruntime execution providers (default CPU).
+        **conf: detector options (num_features, nms_size, score_ratio, border, subpixel).
+    """
+
+    def __init__(self, folder: str | Path, providers: list[str] | None = None, **conf) -> None:
+        try:
+            import onnxruntime as ort
+        except ImportError as e:
+            raise ImportError("the onnxruntime path needs: pip install 'kornia-sobelnet[onnx]'") from e
+        folder = Path(folder)
+        providers = providers or ["CPUExecutionProvider"]
+        self.sobelnet = ort.InferenceSession(str(folder / "sobelnet.onnx"), providers=providers)
+        self.desnet = ort.InferenceSession(str(folder / "desnet.onnx"), providers=providers)
+        self.conf = {**detector_default_conf, **conf}
+        self.stride = 8
+
+    def _run(self, sess, image: torch.Tensor) -> torch.Tensor:
+        return torch.from_numpy(sess.run(None, {"image": image.numpy()})[0])
+
+    def detect_and_describe(self, img: torch.Tensor):
+        check_image(img)
+        c = self.conf
+        kp = detect_keypoints(self._run(self.sobelnet, img), c["num_features"], c["nms_size"], c["score_ratio"],
+                              c["border"], c["subpixel"])
+        descs = sample_descriptors(self._run(self.desnet, img), kp.xy, self.stride) * kp.mask[..., None]
+        return kp, descs
+
+    def extract(self, image: ArrayLike) -> dict[str, torch.Tensor]:
+        img = to_gray_tensor(image).float().contiguous()
+        kp, descs = self.detect_and_describe(img)
+        m = kp.mask[0]
+        return {"keypoints": kp.xy[0][m], "scores": kp.scores[0][m], "descriptors": descs[0][m],
+                "image_size": torch.tensor([img.shape[-1], img.shape[-2]])}

@@ -1,0 +1,35 @@
+import pytest
+import torch
+
+pytest.importorskip("onnxruntime")
+pytest.importorskip("onnxscript")
+
+from kornia_sobelnet import SobelNetDesNet  # noqa: E402
+from kornia_sobelnet.cli import main  # noqa: E402
+from kornia_sobelnet.export import OnnxSobelNetDesNet, export_onnx  # noqa: E402
+
+
+def test_onnx_matches_pytorch(tmp_path, graffiti):
+    torch.manual_seed(0)
+    # integer peaks: with random weights the maps are nearly flat and the sub-pixel parabola amplifies the 1e-6
+    # differences between the runtimes (score maps agree to ~1e-6, asserted below)
+    feat = SobelNetDesNet(pretrained=False, num_features=500, nms_size=5, subpixel=False).eval()
+    export_onnx(feat, tmp_path)
+    ort_feat = OnnxSobelNetDesNet(tmp_path, num_features=500, nms_size=5, subpixel=False)
+    for img in (graffiti[0][..., :240, :320], graffiti[1][..., 13:300, 7:450]):  # two sizes: dynamic H, W
+        with torch.no_grad():
+            torch.testing.assert_close(ort_feat._run(ort_feat.sobelnet, img), feat.sobelnet(img), atol=1e-5, rtol=0)
+        ref, out = feat.extract(img), ort_feat.extract(img)
+        assert ref["keypoints"].shape[0] > 100
+        # float round-off between the runtimes may swap near-equal scores in the ranking: compare as sets
+        d = torch.cdist(out["keypoints"], ref["keypoints"])
+        dist, j = d.min(dim=1)
+        same = dist < 1e-3
+        assert same.float().mean() > 0.97, f"{same.float().mean():.3f} of the keypoints agree"
+        torch.testing.assert_close(out["descriptors"][same], ref["descriptors"][j[same]], atol=1e-4, rtol=0)
+        torch.testing.assert_close(out["scores"][same], ref["scores"][j[same]], atol=1e-5, rtol=1e-4)
+
+
+def test_export_cli(tmp_path, capsys):
+    assert main(["export", "onnx", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "sobelnet.onnx").stat().st_size > 10_000 and (tmp_path / "desnet.onnx").is_file()
