@@ -123,6 +123,16 @@ class SobelNetDesNet(LocalFeature):
         dn = DesNet.from_pretrained(desnet if desnet is not None else "desnet")
         return cls(pretrained=False, sobelnet=sn, desnet=dn, **conf).eval()
 
+    def compile_networks(self, **compile_kwargs: Any) -> SobelNetDesNet:
+        r"""Opt-in ``torch.compile`` of the two networks' computation (the input checks stay eager).
+
+        ``compile_kwargs`` go to :func:`torch.compile` (e.g. ``mode="max-autotune"``, ``backend="inductor"``). The
+        first call per input size compiles (seconds to minutes); later calls are faster. Returns ``self``.
+        """
+        for net in (self.sobelnet, self.desnet):
+            net.forward_unchecked = torch.compile(net.forward_unchecked, **compile_kwargs)
+        return self
+
     @staticmethod
     def _gray(img: torch.Tensor) -> torch.Tensor:
         if isinstance(img, torch.Tensor) and img.dim() == 4 and img.shape[1] == 3:

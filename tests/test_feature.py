@@ -102,3 +102,14 @@ class TestSobelNetDesNet:
                            desnet=DesNet(layers=((16, 3, 2), (32, 3, 2), (64, 3, 2))), num_features=32)
         _, _, d = f(torch.rand(1, 1, 64, 64))
         assert d.shape == (1, 32, 64)
+
+
+def test_compile_networks_same_output():
+    torch.manual_seed(0)
+    ref = SobelNetDesNet(pretrained=False, num_features=64, nms_size=5).eval()
+    comp = SobelNetDesNet(pretrained=False, sobelnet=ref.sobelnet, desnet=ref.desnet, num_features=64, nms_size=5)
+    img = torch.rand(1, 1, 64, 80)
+    expected = [t.clone() for t in ref(img)]
+    comp.compile_networks(backend="aot_eager")
+    for a, b in zip(comp(img), expected):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
