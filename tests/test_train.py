@@ -90,6 +90,8 @@ def test_resume_continues_global_step(tmp_path):
     res = _train(tmp_path, "stage=detector", "trainer.max_steps=4", "trainer.limit_val_batches=1", "ckpt_path=last")
     assert "resuming from" in res.stdout
     assert torch.load(last, map_location="cpu", weights_only=False)["global_step"] == 4
+    # the resumed run logs into a new version: the first run's metrics are kept
+    assert len(list((tmp_path / "logs").glob("version_*/metrics.csv"))) == 2
     # the default (auto) also resumes instead of overwriting the run
     res = _train(tmp_path, "stage=detector", "trainer.max_steps=5", "trainer.limit_val_batches=1")
     assert "resuming from" in res.stdout
@@ -131,3 +133,15 @@ def test_resume_descriptor(tmp_path):
     assert "resuming from" in res.stdout
     assert torch.load(tmp_path / "checkpoints" / "last.ckpt", map_location="cpu",
                       weights_only=False)["global_step"] == 2
+
+
+def test_plot_log_joins_versions(tmp_path):
+    pytest.importorskip("matplotlib")
+    from kornia_sobelnet.cli import main
+
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    a.write_text("epoch,step,train/loss,val/rep\n0,4,5.0,\n0,9,,0.4\n")
+    b.write_text("epoch,step,train/loss,val/rep\n0,14,4.0,\n0,19,,0.5\n")
+    out = tmp_path / "curve.png"
+    assert main(["plot-log", str(a), str(b), "--keys", "train/loss,val/rep", "--out", str(out)]) == 0
+    assert out.stat().st_size > 5000

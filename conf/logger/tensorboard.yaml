@@ -6,4 +6,4 @@ tensorboard:
   _target_: pytorch_lightning.loggers.TensorBoardLogger
   save_dir: ${paths.output_dir}
   name: tb
-  version: ""
+  version: null

@@ -152,8 +152,8 @@ def cmd_plot_log(args) -> None:
 
 
 def add_bench_parser(sub) -> None:
-    p = sub.add_parser("plot-log", help="plot metrics of a training run (runs/<stage>/<name>/logs/metrics.csv)")
-    p.add_argument("csv")
+    p = sub.add_parser("plot-log", help="plot metrics of a training run (runs/<stage>/<name>/logs/*/metrics.csv)")
+    p.add_argument("csv", nargs="+", help="metrics.csv files (several: the versions of a resumed run)")
     p.add_argument("--keys", default="train/loss,val/rep", help="comma-separated logged keys")
     p.add_argument("--out", default="training_curve.png")
     p.set_defaults(func=cmd_plot_log)

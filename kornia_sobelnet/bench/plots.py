@@ -65,18 +65,20 @@ def plot_speed_accuracy(summary: dict, path: Path) -> list[Path]:
     return [path]
 
 
-def plot_training_log(csv_path: str | Path, keys: list[str], path: str | Path) -> list[Path]:
-    """Curves of logged metrics (Lightning CSVLogger ``metrics.csv``) against the global step."""
+def plot_training_log(csv_paths: list[str | Path], keys: list[str], path: str | Path) -> list[Path]:
+    """Curves of logged metrics (Lightning CSVLogger ``metrics.csv`` files, e.g. one per resumed version)."""
     import csv
 
     plt = _plt()
     if plt is None:
         return []
-    with open(csv_path, newline="") as f:
-        rows = list(csv.DictReader(f))
+    rows = []
+    for csv_path in csv_paths:
+        with open(csv_path, newline="") as f:
+            rows += list(csv.DictReader(f))
     fig, axes = plt.subplots(1, len(keys), figsize=(4.5 * len(keys), 3.4), squeeze=False)
     for ax, key in zip(axes[0], keys):
-        pts = [(int(r["step"]), float(r[key])) for r in rows if r.get(key) not in (None, "")]
+        pts = sorted((int(r["step"]) + 1, float(r[key])) for r in rows if r.get(key) not in (None, ""))
         if pts:
             xs, ys = zip(*pts)
             ax.plot(xs, ys, marker="o" if len(pts) < 50 else None, ms=3)
