@@ -82,8 +82,11 @@ def cmd_match(args: argparse.Namespace, feat=None) -> dict:
         res["corner_error_px"] = float(corner_error(hfit.model, h_gt, w, h))
         print(f"homography mean corner error vs ground truth: {res['corner_error_px']:.2f} px")
     if args.out:
-        pic = draw_matches(rgb[0], rgb[1], k0, k1, hfit.inliers if hfit.model is not None else None)
-        print(f"wrote {write_rgb(args.out, pic)} (green: homography inliers, red: other matches)")
+        if hfit.model is not None:  # the inlier matches of the homography
+            pic, what = draw_matches(rgb[0], rgb[1], k0[hfit.inliers], k1[hfit.inliers]), "homography inliers"
+        else:
+            pic, what = draw_matches(rgb[0], rgb[1], k0, k1), "all matches (too few for RANSAC)"
+        print(f"wrote {write_rgb(args.out, pic)} ({what})")
     return res
 
 
