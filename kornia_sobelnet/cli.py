@@ -42,7 +42,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--weights", default=None, help="folder with sobelnet.pth / desnet.pth (default: packaged)")
     p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
     p.add_argument("--max-keypoints", type=int, default=2048, help="keypoints per image (top-k)")
-    p.add_argument("--nms-size", type=int, default=15, help="NMS window in pixels, odd (paper: 15 HPatches, 3 ETH)")
+    p.add_argument("--nms-size", type=int, default=5, help="NMS window in pixels, odd (paper: 15 HPatches, 3 ETH)")
 
 
 def cmd_match(args: argparse.Namespace, feat=None) -> dict:

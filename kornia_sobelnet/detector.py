@@ -21,7 +21,7 @@ __all__ = ["Keypoints", "detect_keypoints", "normalize_scores", "SobelNetDetecto
 
 detector_default_conf: dict[str, Any] = {
     "num_features": 2048,  # top-k slots per image (paper: 5k for HPatches / FM-Bench, 20k for ETH)
-    "nms_size": 15,  # paper: 15 on HPatches, 3 on FM-Bench / ETH
+    "nms_size": 5,  # measured best on ../shared/data/homography (paper: 15 on HPatches, 3 on FM-Bench / ETH)
     "score_ratio": 0.001,  # zero scores below ratio * max (per image), Sec. III.A
     "border": 8,  # px removed on each side
     "subpixel": True,  # quadratic refinement of the integer peak
@@ -67,7 +67,7 @@ def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int, h: int) ->
 def detect_keypoints(
     score: torch.Tensor,
     num_features: int = 2048,
-    nms_size: int = 15,
+    nms_size: int = 5,
     score_ratio: float = 0.001,
     border: int = 8,
     subpixel: bool = True,
