@@ -48,6 +48,17 @@ def _report_skipped(skipped: dict[str, str]) -> str:
     return "\n".join(f"skipped {k}: {v}" for k, v in skipped.items())
 
 
+def _finish(args, name: str, payload: dict, skipped: dict[str, str]) -> Path:
+    """Print the skipped peers and write ``<out>/<name>.json`` (summary, per-pair numbers, skipped)."""
+    if skipped:
+        print(_report_skipped(skipped))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{name}.json"
+    path.write_text(json.dumps({**payload, "skipped": skipped}, indent=1))
+    return path
+
+
 def _header(args, what: str) -> str:
     return (f"# bench {what} | {time.strftime('%Y-%m-%d %H:%M')} | torch {torch.__version__}, "
             f"{torch.get_num_threads()} threads, {platform.processor() or platform.machine()}")
@@ -72,13 +83,8 @@ def cmd_homography(args) -> None:
                          s["h5"], s["kpts"], s["time_ms"]])
     print(markdown_table(["method", "split", "pairs", "%Rep@3", "%M.S@5", "%MMA@1", "%MMA@3", "%MMA@5", "H@1", "H@3",
                           "H@5", "kpts", "ms/img"], rows))
-    if skipped:
-        print(_report_skipped(skipped))
+    written = [_finish(args, "homography", {"summary": summary, "pairs": to_json(results)}, skipped)]
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "homography.json").write_text(json.dumps({"summary": summary, "pairs": to_json(results),
-                                                     "skipped": skipped}, indent=1))
-    written = [out / "homography.json"]
     written += plot_mma(summary, out / "homography_mma.png")
     written += plot_speed_accuracy(summary, out / "homography_speed_accuracy.png")
     print("wrote " + ", ".join(str(p) for p in written))
@@ -107,13 +113,7 @@ def cmd_multiview(args) -> None:
                          s["kpts"]])
     print(markdown_table(["method", "scene", "pairs", "AUC@5", "AUC@10", "AUC@20", "%F-recall", "%Inlier(-m)",
                           "#Corrs(-m)", "kpts"], rows))
-    if skipped:
-        print(_report_skipped(skipped))
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "multiview.json").write_text(json.dumps({"summary": summary, "pairs": to_json(results),
-                                                    "skipped": skipped}, indent=1))
-    print(f"wrote {out / 'multiview.json'}")
+    print(f"wrote {_finish(args, 'multiview', {'summary': summary, 'pairs': to_json(results)}, skipped)}")
 
 
 def cmd_speed(args) -> None:
@@ -136,12 +136,7 @@ def cmd_speed(args) -> None:
     if len(ext) >= 2:
         (s0, t0), (s1, t1) = list(ext.items())[0], list(ext.items())[-1]
         print(f"scaling: sobelnet extract {s1} / {s0} = {t1 / t0:.2f}x")
-    if skipped:
-        print(_report_skipped(skipped))
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "speed.json").write_text(json.dumps({"rows": [asdict(r) for r in rows], "skipped": skipped}, indent=1))
-    print(f"wrote {out / 'speed.json'}")
+    print(f"wrote {_finish(args, 'speed', {'rows': [asdict(r) for r in rows]}, skipped)}")
 
 
 def cmd_plot_log(args) -> None:
