@@ -43,7 +43,7 @@ def normalize_scores(score: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
     return score / m.view(-1, 1, 1, 1)
 
 
-def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int, h: int) -> torch.Tensor:
+def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int) -> torch.Tensor:
     """Per-axis parabola through the peak and its two neighbours; offsets clamped to [-0.5, 0.5]."""
     pad = F.pad(score, (1, 1, 1, 1), mode="replicate")[:, 0]  # (B, H+2, W+2)
     b = score.shape[0]
@@ -113,7 +113,7 @@ def detect_keypoints(
     mask = vals > 0
     xy = torch.stack([idx % w, idx // w], dim=-1).to(score.dtype)
     if subpixel:
-        xy = xy + _subpixel_offsets(normalize_scores(score), idx, w, h).to(score.dtype)
+        xy = xy + _subpixel_offsets(normalize_scores(score), idx, w).to(score.dtype)
     if k < num_features:  # tiny images: pad to the requested number of slots
         pad = num_features - k
         xy, vals, mask = F.pad(xy, (0, 0, 0, pad)), F.pad(vals, (0, pad)), F.pad(mask, (0, pad))

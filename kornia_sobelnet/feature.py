@@ -161,8 +161,7 @@ class SobelNetDesNet(LocalFeature):
         """
         p = next(self.parameters())
         img = to_gray_tensor(image).to(device=p.device, dtype=p.dtype)
-        check_image(img)
-        kp, descs = self.detect_and_describe(img)
+        kp, descs = self.detect_and_describe(img)  # checks the image
         m = kp.mask[0]
         return {
             "keypoints": kp.xy[0][m],

@@ -127,7 +127,8 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
                                          peak_mb=peak_rss_mb() if device == "cpu" else None))
                 continue
             if device != "cpu" and name in ("sift", "orb"):
-                continue  # OpenCV runs on the CPU only
+                skipped[name] = f"OpenCV runs on the CPU only (asked for {device})"
+                continue
             try:
                 ex = build_extractor(name, num_features)
             except PeerUnavailable as e:
