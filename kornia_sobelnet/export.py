@@ -8,6 +8,7 @@ as :meth:`SobelNetDesNet.extract` (tested). Needs the ``onnx`` extra: onnx, onnx
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import torch
@@ -23,7 +24,7 @@ __all__ = ["export_onnx", "OnnxSobelNetDesNet"]
 class _Unchecked(nn.Module):
     def __init__(self, net: nn.Module) -> None:
         super().__init__()
-        self.net = net
+        self.net = copy.deepcopy(net).set_channels_last(False)  # a layout-free graph (dynamic batch)
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         return self.net.forward_unchecked(image)

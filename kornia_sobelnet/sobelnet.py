@@ -79,6 +79,9 @@ class SobelNet(PretrainedMixin, nn.Module):
         n_blocks = 1 if self.conf["share_weights"] else len(self.conf["scales"])
         self.levels = nn.ModuleList([_LevelBlock(c, n, k) for _ in range(n_blocks)])
         self.head = nn.Conv2d(c, 1, k, padding=k // 2, padding_mode="reflect")
+        # channels_last runs oneDNN's 8-channel convolutions ~1.4x faster on CPU, same result (docs/benchmarks.md);
+        # set_channels_last(False) restores the default layout (e.g. for export)
+        self.set_channels_last(True)
         if pretrained:
             self.load_from("sobelnet")
 
@@ -92,7 +95,7 @@ class SobelNet(PretrainedMixin, nn.Module):
         feats = None
         for i, level in enumerate(image_pyramid(image, self.conf["scales"])):
             block = self.levels[0 if self.conf["share_weights"] else i]
-            f = block(sobel_magnitude(level))
+            f = block(sobel_magnitude(level).contiguous(memory_format=self._memory_format))
             if f.shape[-2:] != (h, w):
                 f = F.interpolate(f, size=(h, w), mode="bilinear", align_corners=False)
             feats = f if feats is None else feats + f

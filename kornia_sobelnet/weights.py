@@ -76,6 +76,12 @@ class PretrainedMixin:
         net.load_state_dict(data["state_dict"], strict=True)
         return net.eval()
 
+    def set_channels_last(self, enabled: bool = True):
+        """Run the convolutions in channels_last (faster on CPU) or the default contiguous layout; same result."""
+        self._memory_format = torch.channels_last if enabled else torch.contiguous_format
+        self.to(memory_format=self._memory_format)
+        return self
+
     def load_from(self, path: str | Path) -> None:
         """Load weights (a path or a packaged name) into this network, which must have the same architecture."""
         self.load_state_dict(load_weights(path)["state_dict"], strict=True)

@@ -95,3 +95,17 @@ class TestDesNet:
         net = DesNet(layers=((4, 3, 2), (4, 3, 1), (4, 5, 1))).double()
         x = torch.rand(1, 1, 16, 16, dtype=torch.float64, requires_grad=True)
         assert torch.autograd.gradcheck(net, (x,), eps=1e-6, atol=1e-4, fast_mode=True)
+
+
+def test_channels_last_is_the_same_computation():
+    """The speed-up keeps the result: the same weights in the default (contiguous) layout give the same output."""
+    torch.manual_seed(0)
+    for net in (SobelNet().eval(), DesNet().eval()):
+        x = torch.rand(2, 1, 64, 96)
+        out = net(x)
+        ref_net = type(net)()
+        ref_net.load_state_dict(net.state_dict())
+        ref_net.set_channels_last(False)
+        assert next(ref_net.parameters()).is_contiguous()
+        with torch.no_grad():
+            torch.testing.assert_close(out, ref_net(x), atol=1e-5, rtol=1e-4)
