@@ -17,7 +17,8 @@ from torch import nn
 from .ops import check_image
 from .sobelnet import SobelNet
 
-__all__ = ["Keypoints", "detect_keypoints", "normalize_scores", "SobelNetDetector", "detector_default_conf"]
+__all__ = ["Keypoints", "detect_keypoints", "detect_with_conf", "normalize_scores", "SobelNetDetector",
+           "detector_default_conf"]
 
 detector_default_conf: dict[str, Any] = {
     "num_features": 2048,  # top-k slots per image (paper: 5k for HPatches / FM-Bench, 20k for ETH)
@@ -122,6 +123,12 @@ def detect_keypoints(
     return Keypoints(xy, vals, mask)
 
 
+def detect_with_conf(score: torch.Tensor, conf: dict[str, Any]) -> Keypoints:
+    """:func:`detect_keypoints` with the detection options of a :data:`detector_default_conf`-style dict."""
+    return detect_keypoints(score, conf["num_features"], conf["nms_size"], conf["score_ratio"], conf["border"],
+                            conf["subpixel"])
+
+
 class SobelNetDetector(nn.Module):
     r"""SobelNet + :func:`detect_keypoints` as a kornia detector: ``image -> (lafs, responses)``.
 
@@ -157,8 +164,7 @@ class SobelNetDetector(nn.Module):
             if mask.shape[0] != image.shape[0] or mask.shape[-2:] != image.shape[-2:] or mask.dim() != 4:
                 raise ValueError(f"mask must have shape {(image.shape[0], 1, *image.shape[-2:])}, got {tuple(mask.shape)}")
             score = score * (mask[:, :1] > 0).to(score.dtype)
-        c = self.conf
-        return detect_keypoints(score, c["num_features"], c["nms_size"], c["score_ratio"], c["border"], c["subpixel"])
+        return detect_with_conf(score, self.conf)
 
     def forward(self, image: torch.Tensor, mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         kp = self.keypoints(image, mask)

@@ -14,8 +14,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from .detector import detect_keypoints, detector_default_conf
-from .feature import SobelNetDesNet
+from .detector import detect_with_conf, detector_default_conf
+from .feature import SobelNetDesNet, single_image_features
 from .ops import ArrayLike, check_image, sample_descriptors, to_gray_tensor
 
 __all__ = ["export_onnx", "OnnxSobelNetDesNet"]
@@ -77,15 +77,11 @@ class OnnxSobelNetDesNet:
 
     def detect_and_describe(self, img: torch.Tensor):
         check_image(img)
-        c = self.conf
-        kp = detect_keypoints(self._run(self.sobelnet, img), c["num_features"], c["nms_size"], c["score_ratio"],
-                              c["border"], c["subpixel"])
+        kp = detect_with_conf(self._run(self.sobelnet, img), self.conf)
         descs = sample_descriptors(self._run(self.desnet, img), kp.xy, self.stride) * kp.mask[..., None]
         return kp, descs
 
     def extract(self, image: ArrayLike) -> dict[str, torch.Tensor]:
         img = to_gray_tensor(image).float().contiguous()
         kp, descs = self.detect_and_describe(img)
-        m = kp.mask[0]
-        return {"keypoints": kp.xy[0][m], "scores": kp.scores[0][m], "descriptors": descs[0][m],
-                "image_size": torch.tensor([img.shape[-1], img.shape[-2]])}
+        return single_image_features(kp, descs, img)

@@ -22,6 +22,17 @@ __all__ = ["DesNetDescriptor", "SobelNetDesNet", "default_conf"]
 default_conf: dict[str, Any] = dict(detector_default_conf)
 
 
+def single_image_features(kp: Keypoints, descs: torch.Tensor, img: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The ``extract`` dict of a batch of one: filled slots only, plus the image size (W, H)."""
+    m = kp.mask[0]
+    return {
+        "keypoints": kp.xy[0][m],
+        "scores": kp.scores[0][m],
+        "descriptors": descs[0][m],
+        "image_size": torch.tensor([img.shape[-1], img.shape[-2]]),
+    }
+
+
 class DesNetDescriptor(nn.Module):
     r"""kornia descriptor interface for DesNet: ``(img, lafs) -> descs`` sampled at the LAF centres.
 
@@ -162,10 +173,4 @@ class SobelNetDesNet(LocalFeature):
         p = next(self.parameters())
         img = to_gray_tensor(image).to(device=p.device, dtype=p.dtype)
         kp, descs = self.detect_and_describe(img)  # checks the image
-        m = kp.mask[0]
-        return {
-            "keypoints": kp.xy[0][m],
-            "scores": kp.scores[0][m],
-            "descriptors": descs[0][m],
-            "image_size": torch.tensor([img.shape[-1], img.shape[-2]]),
-        }
+        return single_image_features(kp, descs, img)

@@ -74,26 +74,19 @@ def _cv_features(kps, desc, n: int, binary: bool) -> Features:
     return Features(xy[order], d[order], resp[order])
 
 
-def _sift(n: int, **_) -> Callable:
-    cv2 = _cv2()
-    sift = cv2.SIFT_create(nfeatures=n)
+def _opencv(create: str, binary: bool) -> Callable[..., Callable]:
+    """OpenCV ``cv2.<create>(nfeatures=n)`` detector + descriptor (SIFT_create -> RootSIFT, ORB_create -> binary)."""
 
-    def fn(rgb):
-        kps, desc = sift.detectAndCompute(_gray_u8(rgb), None)
-        return _cv_features(kps, desc, n, binary=False)
+    def build(n: int, **_) -> Callable:
+        extractor = getattr(_cv2(), create)(nfeatures=n)
 
-    return fn
+        def fn(rgb):
+            kps, desc = extractor.detectAndCompute(_gray_u8(rgb), None)
+            return _cv_features(kps, desc, n, binary=binary)
 
+        return fn
 
-def _orb(n: int, **_) -> Callable:
-    cv2 = _cv2()
-    orb = cv2.ORB_create(nfeatures=n)
-
-    def fn(rgb):
-        kps, desc = orb.detectAndCompute(_gray_u8(rgb), None)
-        return _cv_features(kps, desc, n, binary=True)
-
-    return fn
+    return build
 
 
 def _kornia_sift(n: int, **_) -> Callable:
@@ -179,8 +172,8 @@ def _sobelnet(n: int, nms_size: int = 15, weights: str | None = None, **_) -> Ca
 
 METHODS: dict[str, Callable[..., Callable]] = {
     "sobelnet": _sobelnet,
-    "sift": _sift,
-    "orb": _orb,
+    "sift": _opencv("SIFT_create", binary=False),
+    "orb": _opencv("ORB_create", binary=True),
     "kornia_sift": _kornia_sift,
     "xfeat": _xfeat,
     "aliked-t16": _aliked("aliked-t16"),
