@@ -9,7 +9,8 @@ defaults:
 seed: 0
 name: default                 # run name: outputs go to runs/<stage>/<name>
 ckpt_path: auto               # auto: resume runs/<stage>/<name>/checkpoints/last.ckpt if present; last; null; PATH
-detector_weights: null        # descriptor stage: SobelNet weights (default: the packaged ones)
+arch: paper                   # named architecture of both networks: paper | fast (docs/benchmarks.md)
+detector_weights: null        # descriptor stage: SobelNet weights (default: the packaged ones of ${arch})
 
 paths:
   output_dir: runs/${stage.name}/${name}

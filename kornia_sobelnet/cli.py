@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .feature import CONFIGS, DEFAULT_CONFIG
+
 __all__ = ["main", "build_feature", "sample_pair"]
 
 
@@ -20,19 +22,23 @@ def sample_pair() -> tuple[Path, Path, Path]:
     return root / "graffiti_1.jpg", root / "graffiti_3.jpg", root / "graffiti_H_1_3.txt"
 
 
-def build_feature(weights: str | None, max_keypoints: int, nms_size: int, device: str, say=print):
-    """The extractor a command uses: ``--weights`` folder, else packaged weights, else random (and says so)."""
+def build_feature(weights: str | None, max_keypoints: int, nms_size: int, device: str, say=print,
+                  config: str | None = None):
+    """The extractor a command uses: ``--weights`` folder, else packaged weights of ``config`` (default:
+    :data:`~kornia_sobelnet.feature.DEFAULT_CONFIG`), else random (and says so)."""
     from .feature import SobelNetDesNet
 
+    config = config or DEFAULT_CONFIG
+    kw = dict(num_features=max_keypoints, nms_size=nms_size, config=config)
     if weights:
-        feat = SobelNetDesNet.from_pretrained(weights, num_features=max_keypoints, nms_size=nms_size)
+        feat = SobelNetDesNet.from_pretrained(weights, **kw)
         say(f"Using weights from {weights}")
-    elif SobelNetDesNet.has_packaged_weights():
-        feat = SobelNetDesNet(pretrained=True, num_features=max_keypoints, nms_size=nms_size)
-        say("Using the packaged trained SobelNet + DesNet weights")
+    elif SobelNetDesNet.has_packaged_weights(config):
+        feat = SobelNetDesNet(pretrained=True, **kw)
+        say(f"Using the packaged trained SobelNet + DesNet weights ({config} configuration)")
     else:
         torch.manual_seed(0)
-        feat = SobelNetDesNet(pretrained=False, num_features=max_keypoints, nms_size=nms_size)
+        feat = SobelNetDesNet(pretrained=False, **kw)
         say("WARNING: no trained weights are packaged: using RANDOMLY INITIALISED SobelNet + DesNet "
             "(train them with `python train.py stage=detector` then `stage=descriptor`, or pass --weights DIR)")
     return feat.to(device).eval()
@@ -40,6 +46,8 @@ def build_feature(weights: str | None, max_keypoints: int, nms_size: int, device
 
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--weights", default=None, help="folder with sobelnet.pth / desnet.pth (default: packaged)")
+    p.add_argument("--config", default=None, choices=CONFIGS,
+                   help=f"named architecture whose packaged weights to use (default: {DEFAULT_CONFIG})")
     p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
     p.add_argument("--max-keypoints", type=int, default=2048, help="keypoints per image (top-k)")
     p.add_argument("--nms-size", type=int, default=5, help="NMS window in pixels, odd (paper: 15 HPatches, 3 ETH)")
@@ -51,7 +59,7 @@ def cmd_match(args: argparse.Namespace, feat=None) -> dict:
     from .viz import draw_matches
 
     if feat is None:
-        feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device)
+        feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config)
     rgb = [read_image(p) for p in (args.image0, args.image1)]
     t0 = time.perf_counter()
     f0, f1 = (feat.extract(im.permute(1, 2, 0).numpy()) for im in rgb)
@@ -91,7 +99,7 @@ def cmd_match(args: argparse.Namespace, feat=None) -> dict:
 
 
 def cmd_demo(args: argparse.Namespace) -> dict:
-    feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device)  # first line: which weights
+    feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config)  # first line: which weights
     im0, im1, h = sample_pair()
     print(f"demo: matching the shipped pair {im0.name} -> {im1.name} (HPatches v_graffiti, viewpoint change)")
     args.image0, args.image1, args.gt_homography = str(im0), str(im1), str(h)
@@ -113,7 +121,7 @@ def cmd_extract(args: argparse.Namespace) -> None:
             raise SystemExit(f"error: {p} does not exist")
     if not paths:
         raise SystemExit("error: no images found")
-    feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device)
+    feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     names: set[str] = set()
@@ -129,7 +137,7 @@ def cmd_extract(args: argparse.Namespace) -> None:
 def cmd_export(args: argparse.Namespace) -> None:
     from .export import export_onnx
 
-    feat = build_feature(args.weights, args.max_keypoints, args.nms_size, "cpu")
+    feat = build_feature(args.weights, args.max_keypoints, args.nms_size, "cpu", config=args.config)
     for p in export_onnx(feat, args.out, args.opset):
         print(f"wrote {p}")
 

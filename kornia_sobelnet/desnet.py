@@ -10,15 +10,22 @@ from torch import nn
 
 from .ops import check_image, sample_descriptors
 from .sobelnet import _conv_macs
-from .weights import PretrainedMixin
+from .weights import PretrainedMixin, config_weights_name, resolve_config
 
-__all__ = ["DesNet", "desnet_default_conf"]
+__all__ = ["DesNet", "desnet_default_conf", "desnet_configs"]
 
 #: (out_channels, kernel, stride) per layer. Fig. 2's legend names 3x3/s2, 3x3/s1 and 5x5/s1 convolutions; this
 #: VGG-like stack of three [3x3/s2, 3x3/s1] stages plus a final 5x5 conv costs exactly Table IV's 4.819 GMACs at
 #: 640x480 and sees a 75x75 px receptive field.
 desnet_default_conf: dict[str, Any] = {
     "layers": ((32, 3, 2), (32, 3, 1), (64, 3, 2), (64, 3, 1), (128, 3, 2), (128, 3, 1), (128, 5, 1)),
+}
+
+#: Named architectures: ``paper`` (Fig. 2, Table IV, 4.82 GMACs) and ``fast`` (half the channels in every stage and a
+#: 3x3 last layer, still 128-D and stride 8: 1.07 GMACs, receptive field 59 px), chosen in docs/benchmarks.md.
+desnet_configs: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "fast": {"layers": ((16, 3, 2), (16, 3, 1), (32, 3, 2), (32, 3, 1), (64, 3, 2), (64, 3, 1), (128, 3, 1))},
 }
 
 
@@ -32,8 +39,9 @@ class DesNet(PretrainedMixin, nn.Module):
     (see :func:`kornia_sobelnet.ops.sample_descriptors` for the pixel-centre convention).
 
     Args:
-        pretrained: load the packaged trained weights (raises if the package has none).
-        **conf: overrides of :data:`desnet_default_conf`.
+        pretrained: load the packaged trained weights of ``config`` (raises if the package has none).
+        config: a named architecture of :data:`desnet_configs` (``paper`` or ``fast``).
+        **conf: overrides of :data:`desnet_default_conf` (applied after ``config``).
 
     Shape:
         - Input: :math:`(B, 1, H, W)` float in [0, 1], :math:`H, W \geq 16`
@@ -48,12 +56,9 @@ class DesNet(PretrainedMixin, nn.Module):
     default_conf = desnet_default_conf
     weights_name = "desnet"
 
-    def __init__(self, pretrained: bool = False, **conf: Any) -> None:
+    def __init__(self, pretrained: bool = False, config: str = "paper", **conf: Any) -> None:
         super().__init__()
-        unknown = set(conf) - set(desnet_default_conf)
-        if unknown:
-            raise ValueError(f"unknown DesNet options {sorted(unknown)}; known: {sorted(desnet_default_conf)}")
-        self.conf = {**desnet_default_conf, **conf}
+        self.conf = resolve_config(desnet_configs, config, desnet_default_conf, conf, "DesNet")
         self.conf["layers"] = tuple(tuple(int(v) for v in layer) for layer in self.conf["layers"])
         layers: list[nn.Module] = []
         c_in = 1
@@ -65,7 +70,7 @@ class DesNet(PretrainedMixin, nn.Module):
         self.net = nn.Sequential(*layers)
         self.set_channels_last(True)  # ~1.4x faster on CPU, same result
         if pretrained:
-            self.load_from("desnet")
+            self.load_from(config_weights_name("desnet", config))
 
     @property
     def stride(self) -> int:

@@ -11,10 +11,9 @@ from typing import Any, NamedTuple
 import torch
 import torch.nn.functional as F
 from kornia.feature import laf_from_center_scale_ori
-from kornia.geometry.subpix import nms2d
 from torch import nn
 
-from .ops import check_image
+from .ops import check_image, strict_local_maxima
 from .sobelnet import SobelNet
 
 __all__ = ["Keypoints", "detect_keypoints", "detect_with_conf", "normalize_scores", "SobelNetDetector",
@@ -98,23 +97,25 @@ def detect_keypoints(
     if not 0.0 <= score_ratio < 1.0:
         raise ValueError(f"score_ratio must be in [0, 1), got {score_ratio}")
     b, _, h, w = score.shape
-    s = normalize_scores(score)
-    s = torch.where(s >= score_ratio, s, torch.zeros_like(s))
-    flat = s.flatten(1)
+    norm = normalize_scores(score)
+    flat = norm.flatten(1)
     no_contrast = (flat.amax(dim=1) - flat.amin(dim=1)) <= 1e-5  # a flat map (no texture) has no peaks
-    s = s * (~no_contrast).to(s.dtype).view(-1, 1, 1, 1)
+    keep = norm >= score_ratio
     if nms_size > 1:
-        s = s * nms2d(s, (nms_size, nms_size), mask_only=True).to(s.dtype)
-    if border > 0:
-        keep = torch.zeros_like(s)
-        keep[..., border : h - border, border : w - border] = 1.0
-        s = s * keep
+        keep &= strict_local_maxima(norm, nms_size)  # a position below the threshold is never kept anyway
+    if border > 0:  # zero the border in place: no full-size mask to build
+        keep[..., :border, :] = False
+        keep[..., h - border :, :] = False
+        keep[..., :, :border] = False
+        keep[..., :, w - border :] = False
+    keep &= ~no_contrast.view(-1, 1, 1, 1)
+    s = torch.where(keep, norm, torch.zeros((), dtype=norm.dtype, device=norm.device))
     k = min(num_features, h * w)
     vals, idx = s.flatten(1).topk(k, dim=1)  # sorted, descending
     mask = vals > 0
     xy = torch.stack([idx % w, idx // w], dim=-1).to(score.dtype)
     if subpixel:
-        xy = xy + _subpixel_offsets(normalize_scores(score), idx, w).to(score.dtype)
+        xy = xy + _subpixel_offsets(norm, idx, w).to(score.dtype)
     if k < num_features:  # tiny images: pad to the requested number of slots
         pad = num_features - k
         xy, vals, mask = F.pad(xy, (0, 0, 0, pad)), F.pad(vals, (0, pad)), F.pad(mask, (0, pad))

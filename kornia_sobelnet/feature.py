@@ -14,12 +14,17 @@ from .desnet import DesNet
 from .detector import Keypoints, SobelNetDetector, detector_default_conf
 from .ops import ArrayLike, check_image, to_gray_tensor
 from .sobelnet import SobelNet
-from .weights import packaged_weights
+from .weights import config_weights_name, packaged_weights
 
-__all__ = ["DesNetDescriptor", "SobelNetDesNet", "default_conf"]
+__all__ = ["DesNetDescriptor", "SobelNetDesNet", "default_conf", "CONFIGS", "DEFAULT_CONFIG"]
 
 #: Everything a user may set, at a glance (detector options of :data:`detector_default_conf`).
 default_conf: dict[str, Any] = dict(detector_default_conf)
+
+#: Named SobelNet + DesNet architectures (``sobelnet_configs`` / ``desnet_configs``), each with packaged weights.
+CONFIGS: tuple[str, ...] = ("paper", "fast")
+#: The configuration ``SobelNetDesNet()`` builds; picked by the speed / accuracy trade-off in docs/benchmarks.md.
+DEFAULT_CONFIG: str = "paper"
 
 
 def single_image_features(kp: Keypoints, descs: torch.Tensor, img: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -56,12 +61,14 @@ class SobelNetDesNet(LocalFeature):
     r"""SobelNet keypoints with DesNet descriptors, usable wherever kornia takes a ``LocalFeature``.
 
     Args:
-        pretrained: use the weights shipped in the package. Raises
+        pretrained: use the weights shipped in the package for ``config``. Raises
             :class:`~kornia_sobelnet.weights.WeightsNotFoundError` if the package holds none; pass ``False`` for
             randomly initialised networks.
         num_features: keypoint slots per image (top-k).
         nms_size: NMS window (paper: 15 for HPatches, 3 for FM-Bench / ETH).
         score_ratio: scores below ``score_ratio * max`` are dropped.
+        config: named architecture, ``paper`` (the paper's networks, 6.7 GMACs at 640x480) or ``fast`` (3x3
+            SobelNet, half-width DesNet, 1.3 GMACs); see docs/benchmarks.md for their speed and accuracy.
         sobelnet: a SobelNet to use instead of the packaged/random one.
         desnet: a DesNet to use instead of the packaged/random one.
         **conf: other options of :data:`default_conf` (border, subpixel, laf_scale).
@@ -88,16 +95,15 @@ class SobelNetDesNet(LocalFeature):
         score_ratio: float = detector_default_conf["score_ratio"],
         sobelnet: SobelNet | None = None,
         desnet: DesNet | None = None,
+        config: str = DEFAULT_CONFIG,
         **conf: Any,
     ) -> None:
+        if config not in CONFIGS:
+            raise ValueError(f"unknown config {config!r}; known: {', '.join(CONFIGS)}")
         if sobelnet is None:
-            sobelnet = SobelNet(pretrained=False)
-            if pretrained:
-                sobelnet.load_from("sobelnet")
+            sobelnet = SobelNet(pretrained=pretrained, config=config)
         if desnet is None:
-            desnet = DesNet(pretrained=False)
-            if pretrained:
-                desnet.load_from("desnet")
+            desnet = DesNet(pretrained=pretrained, config=config)
         detector = SobelNetDetector(sobelnet, num_features=num_features, nms_size=nms_size,
                                     score_ratio=score_ratio, **conf)
         super().__init__(detector, DesNetDescriptor(desnet))
@@ -113,15 +119,17 @@ class SobelNetDesNet(LocalFeature):
         return self.descriptor.desnet
 
     @staticmethod
-    def has_packaged_weights() -> bool:
-        """True when the package ships trained SobelNet and DesNet weights."""
-        return packaged_weights("sobelnet") is not None and packaged_weights("desnet") is not None
+    def has_packaged_weights(config: str = DEFAULT_CONFIG) -> bool:
+        """True when the package ships trained SobelNet and DesNet weights for ``config``."""
+        return all(packaged_weights(config_weights_name(n, config)) is not None for n in ("sobelnet", "desnet"))
 
     @classmethod
     def from_pretrained(cls, path: str | Path | None = None, *, sobelnet: str | Path | None = None,
-                        desnet: str | Path | None = None, **conf: Any) -> SobelNetDesNet:
+                        desnet: str | Path | None = None, config: str = DEFAULT_CONFIG,
+                        **conf: Any) -> SobelNetDesNet:
         r"""Build from weight files: a folder holding ``sobelnet.pth`` and ``desnet.pth`` (what ``train.py``
-        exports), or explicit ``sobelnet=`` / ``desnet=`` paths. A network not given comes from the package."""
+        exports), or explicit ``sobelnet=`` / ``desnet=`` paths. Each file carries its architecture; a network not
+        given comes from the package's weights for ``config``."""
         if path is not None:
             folder = Path(path)
             if not folder.is_dir():
@@ -130,8 +138,10 @@ class SobelNetDesNet(LocalFeature):
             desnet = desnet or (folder / "desnet.pth" if (folder / "desnet.pth").is_file() else None)
             if sobelnet is None and desnet is None:
                 raise FileNotFoundError(f"{path} holds neither sobelnet.pth nor desnet.pth")
-        sn = SobelNet.from_pretrained(sobelnet if sobelnet is not None else "sobelnet")
-        dn = DesNet.from_pretrained(desnet if desnet is not None else "desnet")
+        if config not in CONFIGS:
+            raise ValueError(f"unknown config {config!r}; known: {', '.join(CONFIGS)}")
+        sn = SobelNet.from_pretrained(sobelnet if sobelnet is not None else config_weights_name("sobelnet", config))
+        dn = DesNet.from_pretrained(desnet if desnet is not None else config_weights_name("desnet", config))
         return cls(pretrained=False, sobelnet=sn, desnet=dn, **conf).eval()
 
     def compile_networks(self, **compile_kwargs: Any) -> SobelNetDesNet:

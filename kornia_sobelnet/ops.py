@@ -12,9 +12,8 @@ from typing import Sequence, Union
 import numpy as np
 import torch
 import torch.nn.functional as F
-from kornia.filters import spatial_gradient
+from kornia.filters import filter2d
 from kornia.geometry.conversions import normalize_pixel_coordinates
-from kornia.geometry.transform import pyrdown
 
 __all__ = [
     "sobel_magnitude",
@@ -22,6 +21,7 @@ __all__ = [
     "check_image",
     "to_gray_tensor",
     "sample_descriptors",
+    "strict_local_maxima",
     "min_image_size",
 ]
 
@@ -32,9 +32,11 @@ min_image_size: int = 16
 def sobel_magnitude(image: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
     r"""Sobel edge magnitude, eq. (1) of the paper.
 
-    :math:`\sqrt{filter\_x^2(img) + filter\_y^2(img)}` with the unnormalised 3x3 Sobel kernels of eq. (1), computed
-    with :func:`kornia.filters.spatial_gradient` (replicate padding). ``eps`` keeps the square root differentiable
-    on flat regions.
+    :math:`\sqrt{filter\_x^2(img) + filter\_y^2(img)}` with the unnormalised 3x3 Sobel kernels of eq. (1) and
+    replicate padding: the same numbers as ``kornia.filters.spatial_gradient(image, "sobel", normalized=False)``
+    (tested to 1e-6), computed as the separable [1, 2, 1] x [-1, 0, 1] filter on shifted views instead of a
+    convolution, which is 2-3x faster on CPU for a one-channel image (docs/benchmarks.md). ``eps`` keeps the
+    square root differentiable on flat regions.
 
     Args:
         image: grayscale images.
@@ -49,15 +51,35 @@ def sobel_magnitude(image: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
         >>> sobel_magnitude(img)[0, 0, 4, 3:5]
         tensor([4.0000, 4.0000])
     """
-    grad = spatial_gradient(image, mode="sobel", order=1, normalized=False)  # (B,C,2,H,W)
-    return torch.sqrt(grad.pow(2).sum(dim=2) + eps)
+    p = F.pad(image, (1, 1, 1, 1), mode="replicate")
+    dx = p[..., :, 2:] - p[..., :, :-2]  # [-1, 0, 1] along x, then [1, 2, 1] along y
+    gx = dx[..., :-2, :] + 2.0 * dx[..., 1:-1, :] + dx[..., 2:, :]
+    sx = p[..., :, :-2] + 2.0 * p[..., :, 1:-1] + p[..., :, 2:]  # [1, 2, 1] along x, then [-1, 0, 1] along y
+    gy = sx[..., 2:, :] - sx[..., :-2, :]
+    return torch.sqrt(gx * gx + gy * gy + eps)
+
+
+def _pyramid_kernel(dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """The 5x5 binomial kernel ([1, 4, 6, 4, 1] / 16, outer product) that :func:`kornia.geometry.transform.pyrdown`
+    blurs with."""
+    k = torch.tensor([1.0, 4.0, 6.0, 4.0, 1.0], dtype=dtype, device=device) / 16.0
+    return (k[:, None] * k[None, :])[None]
+
+
+def _pyrdown_size(side, factor: float):
+    """Output side of :func:`kornia.geometry.transform.pyrdown` for ``factor`` (its eager and ONNX-export rules)."""
+    if isinstance(side, torch.SymInt) and torch.onnx.is_in_onnx_export():
+        return torch.sym_int(side * (1.0 / factor))
+    return int(float(side) / factor)
 
 
 def image_pyramid(image: torch.Tensor, scales: Sequence[float]) -> list[torch.Tensor]:
     r"""Gaussian-blurred, downscaled copies of ``image`` (Sec. III.A: "before downscaling ... a Gaussian filter").
 
-    Each level is made from the full-resolution image with :func:`kornia.geometry.transform.pyrdown`, which blurs
-    with a 5x5 Gaussian and then resizes by ``factor = 1 / scale``. A scale of 1 returns the image itself.
+    Each level equals :func:`kornia.geometry.transform.pyrdown` of the full-resolution image with
+    ``factor = 1 / scale`` (a 5x5 binomial blur, then a bilinear resize; tested to be identical). pyrdown blurs
+    with the same kernel whatever the factor, so the blur is computed once (kornia's
+    :func:`~kornia.filters.filter2d`) and resized to every level. A scale of 1 returns the image itself.
 
     Args:
         image: images to downscale.
@@ -67,13 +89,73 @@ def image_pyramid(image: torch.Tensor, scales: Sequence[float]) -> list[torch.Te
         - Input: :math:`(B, C, H, W)`
         - Output: list of :math:`(B, C, \lfloor H s \rfloor, \lfloor W s \rfloor)`
     """
-    levels = []
+    levels, blurred = [], None
+    h, w = image.shape[-2:]
     for s in scales:
         if math.isclose(s, 1.0):
             levels.append(image)
-        else:
-            levels.append(pyrdown(image, border_type="reflect", align_corners=False, factor=1.0 / s))
+            continue
+        if blurred is None:
+            blurred = filter2d(image, _pyramid_kernel(image.dtype, image.device), border_type="reflect")
+        size = [_pyrdown_size(h, 1.0 / s), _pyrdown_size(w, 1.0 / s)]
+        levels.append(F.interpolate(blurred, size=size, mode="bilinear", align_corners=False))
     return levels
+
+
+def _running_max(x: torch.Tensor, n: int, dim: int) -> torch.Tensor:
+    """Max over every ``n`` consecutive entries along ``dim`` (valid positions only: ``size - n + 1`` of them)."""
+    length = x.shape[dim] - n + 1
+    out = x.narrow(dim, 0, length)
+    for i in range(1, n):
+        out = torch.maximum(out, x.narrow(dim, i, length))
+    return out
+
+
+def strict_local_maxima(x: torch.Tensor, kernel_size: int) -> torch.Tensor:
+    r"""Mask of the strict maxima of each odd ``kernel_size`` window: the rule of :func:`kornia.geometry.subpix.nms2d`.
+
+    A position survives when it is greater than all other values of its window; the ``kernel_size // 2`` rows and
+    columns at each border are never maxima. The mask is the same as ``nms2d(x, (k, k), mask_only=True)`` (tested);
+    it is computed from separable running maxima of the four rectangles around the centre (rows above, rows below,
+    left and right in the centre row), about ``2k`` elementwise maxima instead of kornia's ``k * k - 1``
+    comparisons: 3-6x faster on CPU at 640x480 and 1280x960 for k = 5 (docs/benchmarks.md).
+
+    Args:
+        x: response maps.
+        kernel_size: odd window side, >= 3.
+
+    Shape:
+        - Input: :math:`(B, C, H, W)`
+        - Output: :math:`(B, C, H, W)`, bool
+
+    Example:
+        >>> x = torch.zeros(1, 1, 7, 7); x[0, 0, 3, 3] = 1.0; x[0, 0, 3, 4] = 0.5
+        >>> strict_local_maxima(x, 3).nonzero().tolist()
+        [[0, 0, 3, 3]]
+    """
+    if kernel_size < 3 or kernel_size % 2 == 0:
+        raise ValueError(f"kernel_size must be an odd number >= 3, got {kernel_size}")
+    r = kernel_size // 2
+    h, w = x.shape[-2:]
+    mask = torch.zeros(x.shape, dtype=torch.bool, device=x.device)
+    if h < kernel_size or w < kernel_size:
+        return mask
+    row_max = _running_max(x, kernel_size, 3)  # (.., H, W - 2r): full-width rows of each window
+    above = _running_max(row_max[..., : h - r - 1, :], r, 2)
+    below = _running_max(row_max[..., r + 1 :, :], r, 2)
+    centre_row = x[..., r : h - r, :]
+    left = _running_max(centre_row[..., : w - r - 1], r, 3)
+    right = _running_max(centre_row[..., r + 1 :], r, 3)
+    neighbours = torch.maximum(torch.maximum(above, below), torch.maximum(left, right))
+    mask[..., r : h - r, r : w - r] = x[..., r : h - r, r : w - r] > neighbours
+    return mask
+
+
+def _all_finite(x: torch.Tensor) -> bool:
+    """``isfinite(x).all()`` in one reduction: a sum is finite unless an element is NaN/Inf (or it overflows, which
+    the exact check then rules out), 10x cheaper than the elementwise test on a 640x480 image."""
+    acc = torch.float64 if x.dtype == torch.float64 else torch.float32
+    return bool(torch.isfinite(x.sum(dtype=acc))) or bool(torch.isfinite(x).all())
 
 
 def check_image(image: torch.Tensor, name: str = "image", channels: int | None = 1) -> None:
@@ -93,7 +175,7 @@ def check_image(image: torch.Tensor, name: str = "image", channels: int | None =
     if min(h, w) < min_image_size:
         raise ValueError(f"{name} is {h}x{w}; the pyramid and the stride-8 descriptor need at least "
                          f"{min_image_size}x{min_image_size} pixels")
-    if not bool(torch.isfinite(image).all()):
+    if not _all_finite(image):
         raise ValueError(f"{name} contains NaN or Inf values")
 
 
@@ -134,7 +216,7 @@ def to_gray_tensor(image: ArrayLike) -> torch.Tensor:
         t = t.float()
     elif t.is_floating_point():
         t = t.float()
-        if bool(torch.isfinite(t).all()) and t.numel() and float(t.max()) > 1.0 + 1e-3:
+        if _all_finite(t) and t.numel() and float(t.max()) > 1.0 + 1e-3:
             raise ValueError(f"float image values must be in [0, 1], got max {float(t.max()):.3g}; "
                              "pass uint8 for 0..255 images")
     else:

@@ -10,9 +10,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from .ops import check_image, image_pyramid, sobel_magnitude
-from .weights import PretrainedMixin
+from .weights import PretrainedMixin, config_weights_name, resolve_config
 
-__all__ = ["SobelNet", "sobelnet_default_conf"]
+__all__ = ["SobelNet", "sobelnet_default_conf", "sobelnet_configs"]
 
 #: Architecture of the paper: 3 levels (1, 1/sqrt(2), 1/2), three 8-channel 5x5 convs per level, final 5x5 conv.
 sobelnet_default_conf: dict[str, Any] = {
@@ -22,6 +22,15 @@ sobelnet_default_conf: dict[str, Any] = {
     "kernel_size": 5,
     "share_weights": False,  # one conv stack per level, as the colours of Fig. 1 suggest
     "activation": "softplus",  # non-negative score: softplus | sigmoid
+    "padding": "reflect",  # conv padding: reflect (flat image -> flat map) | zeros (faster on CPU)
+}
+
+#: Named architectures (overrides of :data:`sobelnet_default_conf`): ``paper`` is Fig. 1 / Table IV; ``fast`` is the
+#: light configuration chosen by the speed / accuracy benchmark of docs/benchmarks.md (3x3 kernels, 4 channels,
+#: zero padding: 0.19 instead of 1.89 GMACs at 640x480).
+sobelnet_configs: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "fast": {"kernel_size": 3, "channels": 4, "padding": "zeros"},
 }
 
 
@@ -31,11 +40,11 @@ class _LevelBlock(nn.Sequential):
     Reflect padding: a flat image gives a flat score map (no border artefacts that NMS would turn into keypoints).
     """
 
-    def __init__(self, channels: int, num_layers: int, kernel_size: int) -> None:
+    def __init__(self, channels: int, num_layers: int, kernel_size: int, padding: str = "reflect") -> None:
         layers: list[nn.Module] = []
         c_in = 1
         for _ in range(num_layers):
-            layers += [nn.Conv2d(c_in, channels, kernel_size, padding=kernel_size // 2, padding_mode="reflect"),
+            layers += [nn.Conv2d(c_in, channels, kernel_size, padding=kernel_size // 2, padding_mode=padding),
                        nn.ReLU(inplace=True)]
             c_in = channels
         super().__init__(*layers)
@@ -50,8 +59,9 @@ class SobelNet(PretrainedMixin, nn.Module):
     kernels this costs 1.889 GMACs at 640x480, the figure of Table IV (:meth:`macs`).
 
     Args:
-        pretrained: load the packaged trained weights (raises if the package has none).
-        **conf: overrides of :data:`sobelnet_default_conf`.
+        pretrained: load the packaged trained weights of ``config`` (raises if the package has none).
+        config: a named architecture of :data:`sobelnet_configs` (``paper`` or ``fast``).
+        **conf: overrides of :data:`sobelnet_default_conf` (applied after ``config``).
 
     Shape:
         - Input: :math:`(B, 1, H, W)`, float in [0, 1], :math:`H, W \geq 16`
@@ -66,24 +76,23 @@ class SobelNet(PretrainedMixin, nn.Module):
     default_conf = sobelnet_default_conf
     weights_name = "sobelnet"
 
-    def __init__(self, pretrained: bool = False, **conf: Any) -> None:
+    def __init__(self, pretrained: bool = False, config: str = "paper", **conf: Any) -> None:
         super().__init__()
-        unknown = set(conf) - set(sobelnet_default_conf)
-        if unknown:
-            raise ValueError(f"unknown SobelNet options {sorted(unknown)}; known: {sorted(sobelnet_default_conf)}")
-        self.conf = {**sobelnet_default_conf, **conf}
+        self.conf = resolve_config(sobelnet_configs, config, sobelnet_default_conf, conf, "SobelNet")
         self.conf["scales"] = tuple(float(s) for s in self.conf["scales"])
         if self.conf["activation"] not in ("softplus", "sigmoid"):
             raise ValueError(f"activation must be 'softplus' or 'sigmoid', got {self.conf['activation']!r}")
-        c, n, k = self.conf["channels"], self.conf["num_layers"], self.conf["kernel_size"]
+        if self.conf["padding"] not in ("reflect", "zeros"):
+            raise ValueError(f"padding must be 'reflect' or 'zeros', got {self.conf['padding']!r}")
+        c, n, k, pad = self.conf["channels"], self.conf["num_layers"], self.conf["kernel_size"], self.conf["padding"]
         n_blocks = 1 if self.conf["share_weights"] else len(self.conf["scales"])
-        self.levels = nn.ModuleList([_LevelBlock(c, n, k) for _ in range(n_blocks)])
-        self.head = nn.Conv2d(c, 1, k, padding=k // 2, padding_mode="reflect")
+        self.levels = nn.ModuleList([_LevelBlock(c, n, k, pad) for _ in range(n_blocks)])
+        self.head = nn.Conv2d(c, 1, k, padding=k // 2, padding_mode=pad)
         # channels_last runs oneDNN's 8-channel convolutions ~1.4x faster on CPU, same result (docs/benchmarks.md);
         # set_channels_last(False) restores the default layout (e.g. for export)
         self.set_channels_last(True)
         if pretrained:
-            self.load_from("sobelnet")
+            self.load_from(config_weights_name("sobelnet", config))
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         check_image(image)

@@ -12,7 +12,8 @@ from typing import Any
 
 import torch
 
-__all__ = ["packaged_weights", "load_weights", "save_weights", "WeightsNotFoundError", "PretrainedMixin"]
+__all__ = ["packaged_weights", "load_weights", "save_weights", "WeightsNotFoundError", "PretrainedMixin",
+           "config_weights_name", "resolve_config"]
 
 
 class WeightsNotFoundError(FileNotFoundError):
@@ -57,6 +58,22 @@ def save_weights(path: str | Path, state_dict: dict[str, torch.Tensor], config: 
     sd = {k: v.detach().cpu().clone() for k, v in state_dict.items()}
     torch.save({"state_dict": sd, "config": dict(config or {}), **meta}, path)
     return path
+
+
+def config_weights_name(net: str, config: str) -> str:
+    """Packaged weights file of a named configuration: ``sobelnet`` / ``desnet`` for ``paper``, else ``<net>_<config>``."""
+    return net if config == "paper" else f"{net}_{config}"
+
+
+def resolve_config(configs: dict[str, dict[str, Any]], config: str, defaults: dict[str, Any],
+                   overrides: dict[str, Any], net: str) -> dict[str, Any]:
+    """``defaults`` updated by the named ``config`` and then by ``overrides``, with clear errors for unknown names."""
+    if config not in configs:
+        raise ValueError(f"unknown {net} config {config!r}; known: {sorted(configs)}")
+    unknown = set(overrides) - set(defaults)
+    if unknown:
+        raise ValueError(f"unknown {net} options {sorted(unknown)}; known: {sorted(defaults)}")
+    return {**defaults, **configs[config], **overrides}
 
 
 class PretrainedMixin:

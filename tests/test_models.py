@@ -1,8 +1,46 @@
 import pytest
 import torch
 
-from kornia_sobelnet import DesNet, SobelNet, WeightsNotFoundError
+from kornia_sobelnet import DesNet, SobelNet, SobelNetDesNet, WeightsNotFoundError
+from kornia_sobelnet.desnet import desnet_configs
+from kornia_sobelnet.sobelnet import sobelnet_configs
 from kornia_sobelnet.weights import save_weights
+
+
+class TestNamedConfigs:
+    def test_paper_and_fast(self):
+        assert set(sobelnet_configs) == set(desnet_configs) == {"paper", "fast"}
+        paper, fast = SobelNet(config="paper"), SobelNet(config="fast")
+        assert paper.conf == SobelNet().conf  # paper is the default architecture
+        assert (fast.conf["kernel_size"], fast.conf["channels"], fast.conf["padding"]) == (3, 4, "zeros")
+        assert fast.macs() < 0.15 * paper.macs()
+        assert fast.head.padding_mode == "zeros" and paper.head.padding_mode == "reflect"
+        dp, df = DesNet(config="paper"), DesNet(config="fast")
+        assert (df.stride, df.dim) == (dp.stride, dp.dim) == (8, 128)  # same descriptor interface
+        assert df.macs() < 0.25 * dp.macs()
+        x = torch.rand(1, 1, 48, 64)
+        assert fast.eval()(x).shape == x.shape and df.eval()(x).shape == dp.eval()(x).shape
+
+    def test_overrides_apply_after_the_config(self):
+        assert SobelNet(config="fast", channels=8).conf["channels"] == 8
+        assert SobelNet(config="fast", channels=8).conf["kernel_size"] == 3
+
+    def test_errors(self):
+        with pytest.raises(ValueError, match="unknown SobelNet config 'tiny'.*fast.*paper"):
+            SobelNet(config="tiny")
+        with pytest.raises(ValueError, match="unknown DesNet config"):
+            DesNet(config="tiny")
+        with pytest.raises(ValueError, match="padding must be"):
+            SobelNet(padding="circular")
+        with pytest.raises(ValueError, match="unknown config 'tiny'"):
+            SobelNetDesNet(pretrained=False, config="tiny")
+
+    def test_local_feature_of_each_config(self):
+        for config in ("paper", "fast"):
+            feat = SobelNetDesNet(pretrained=False, config=config, num_features=32).eval()
+            lafs, resp, descs = feat(torch.rand(1, 1, 64, 96))
+            assert lafs.shape == (1, 32, 2, 3) and descs.shape == (1, 32, 128)
+            assert feat.sobelnet.conf == SobelNet(config=config).conf
 
 
 class TestSobelNet:

@@ -2,7 +2,14 @@ import numpy as np
 import pytest
 import torch
 
-from kornia_sobelnet.ops import check_image, sample_descriptors, sobel_magnitude, to_gray_tensor
+import math
+
+from kornia.filters import spatial_gradient
+from kornia.geometry.subpix import nms2d
+from kornia.geometry.transform import pyrdown
+
+from kornia_sobelnet.ops import (check_image, image_pyramid, sample_descriptors, sobel_magnitude, strict_local_maxima,
+                                 to_gray_tensor)
 
 
 class TestSobelMagnitude:
@@ -21,6 +28,51 @@ class TestSobelMagnitude:
         m = sobel_magnitude(img)
         gx, gy = 1.0 + 2.0 + 0.0, 1.0 + 2.0 + 0.0  # corner pixel (4, 4): partial overlap of both kernels
         assert m[0, 0, 4, 4] == pytest.approx(float(np.hypot(gx, gy)), abs=1e-3)
+
+
+    @pytest.mark.parametrize("shape", [(1, 1, 17, 23), (3, 1, 48, 64)])
+    def test_same_as_kornia_spatial_gradient(self, shape):
+        img = torch.rand(*shape, dtype=torch.float64)
+        g = spatial_gradient(img, mode="sobel", order=1, normalized=False)
+        ref = torch.sqrt(g.pow(2).sum(dim=2) + 1e-6)
+        torch.testing.assert_close(sobel_magnitude(img), ref, atol=1e-12, rtol=1e-12)
+
+    def test_gradcheck(self):
+        img = torch.rand(1, 1, 6, 7, dtype=torch.float64, requires_grad=True)
+        assert torch.autograd.gradcheck(sobel_magnitude, (img,))
+
+
+class TestImagePyramid:
+    @pytest.mark.parametrize("hw", [(480, 640), (33, 47), (17, 16)])
+    def test_levels_equal_kornia_pyrdown(self, hw):
+        img = torch.rand(2, 1, *hw)
+        scales = (1.0, 1.0 / math.sqrt(2.0), 0.5, 0.3)
+        levels = image_pyramid(img, scales)
+        assert levels[0] is img
+        for s, lv in zip(scales[1:], levels[1:]):
+            ref = pyrdown(img, border_type="reflect", align_corners=False, factor=1.0 / s)
+            assert lv.shape == ref.shape
+            torch.testing.assert_close(lv, ref, atol=0, rtol=0)
+
+
+class TestStrictLocalMaxima:
+    @pytest.mark.parametrize("k", [3, 5, 7, 15])
+    def test_same_mask_as_kornia_nms2d(self, k):
+        torch.manual_seed(k)
+        x = torch.rand(2, 1, 48, 61)
+        x[0, 0, 10:20, 10:20] = 0.9  # a plateau: no strict maximum
+        x[1, 0, 5, 5:9] = 2.0  # ties with a neighbour
+        x = x.round(decimals=2)  # many ties
+        ref = nms2d(x, (k, k), mask_only=True)
+        out = strict_local_maxima(x, k)
+        assert out.dtype == torch.bool and out.shape == x.shape
+        assert torch.equal(out, ref)
+        assert int(out.sum()) >= 2  # not vacuous: there are maxima to find
+
+    def test_small_and_bad_inputs(self):
+        assert not strict_local_maxima(torch.rand(1, 1, 4, 30), 5).any()
+        with pytest.raises(ValueError, match="odd"):
+            strict_local_maxima(torch.rand(1, 1, 8, 8), 4)
 
 
 class TestCheckImage:

@@ -1,5 +1,7 @@
 """The weights shipped in the package: they load offline and work on real photos."""
 
+from pathlib import Path
+
 import pytest
 import torch
 from kornia.geometry.transform import warp_perspective
@@ -49,3 +51,26 @@ def test_shipped_graffiti_pair(feat, graffiti):
     fit = fit_geometry(f0["keypoints"][idx[:, 0]], f1["keypoints"][idx[:, 1]], "homography", 3.0, max_iter=50)
     assert int(fit.inliers.sum()) >= 30
     assert float(corner_error(fit.model, h, img0.shape[-1], img0.shape[-2])) < 10.0
+
+
+def test_speed_optimisations_keep_the_output():
+    """The optimised ops (shared pyramid blur, separable Sobel, channels_last) give what the first release gave.
+
+    ``tests/data/reference_paper_graffiti1.npz`` was written by the code before those changes (commit 8ff3499) with
+    the same packaged weights: 512 keypoints of graffiti_1.jpg, their scores and descriptors (float16).
+    """
+    import numpy as np
+
+    from kornia_sobelnet.cli import sample_pair
+    from kornia_sobelnet.io import read_image
+
+    ref = np.load(Path(__file__).parent / "data" / "reference_paper_graffiti1.npz")
+    feat = SobelNetDesNet(pretrained=True, config="paper", num_features=512).eval()
+    rgb = read_image(sample_pair()[0])
+    out = feat.extract(rgb.permute(1, 2, 0).numpy())
+    with torch.inference_mode():
+        score = feat.sobelnet(feat._gray(rgb[None]))
+    assert float(score.double().sum()) == pytest.approx(float(ref["score_map_sum"]), rel=1e-5)
+    torch.testing.assert_close(out["keypoints"], torch.from_numpy(ref["keypoints"]), atol=1e-3, rtol=0)
+    torch.testing.assert_close(out["scores"], torch.from_numpy(ref["scores"]), atol=1e-5, rtol=0)
+    torch.testing.assert_close(out["descriptors"], torch.from_numpy(ref["descriptors"]).float(), atol=2e-3, rtol=0)

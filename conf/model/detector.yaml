@@ -2,8 +2,7 @@ _target_: kornia_sobelnet.training.modules.DetectorModule
 _convert_: all               # plain dicts in the checkpoint, so it reloads with torch.load(weights_only=True)
 net:
   _target_: kornia_sobelnet.SobelNet
-  kernel_size: 5              # 5x5 gives the paper's 1.889 GMACs at 640x480
-  channels: 8
+  config: ${arch}             # paper: 5x5, 8 channels, 1.889 GMACs at 640x480; fast: 3x3, 4 channels, zero padding
 optimizer:
   _target_: torch.optim.Adam
   _partial_: true

@@ -122,20 +122,27 @@ def cmd_speed(args) -> None:
     from .speed import run_speed
 
     sizes = [tuple(int(v) for v in s.lower().split("x"))[::-1] for s in args.sizes.split(",")]
+    tuned = False
+    if args.tune_malloc:
+        from ..perf import tune_malloc
+
+        tuned = tune_malloc()
     skipped: dict[str, str] = {}
     rows = run_speed(_methods(args.methods), sizes, args.max_keypoints, args.threads, args.warmup, args.repeats,
                      args.batch, args.device, args.precision, args.weights, args.nms_size, skipped)
-    print(_header(args, "speed") + f" | device {args.device}, {args.precision}, batch {args.batch}")
+    print(_header(args, "speed") + f" | device {args.device}, {args.precision}, batch {args.batch}, malloc "
+          + ("tuned (kornia_sobelnet.perf.tune_malloc)" if tuned else "glibc default"))
     print(markdown_table(["method", "part", "size", "batch", "median ms", "ms/image", "x SIFT", "GMACs",
                           "peak RSS MB"],
                          [[r.method, r.part, r.size, r.batch, r.median_ms, r.ms_per_image,
                            "-" if r.ratio_to_sift is None else r.ratio_to_sift,
                            "-" if r.gmacs is None else r.gmacs, "-" if r.peak_mb is None else r.peak_mb]
                           for r in rows]))
-    ext = {r.size: r.ms_per_image for r in rows if r.method == "sobelnet" and r.part == "extract"}
-    if len(ext) >= 2:
-        (s0, t0), (s1, t1) = list(ext.items())[0], list(ext.items())[-1]
-        print(f"scaling: sobelnet extract {s1} / {s0} = {t1 / t0:.2f}x")
+    for method in dict.fromkeys(r.method for r in rows):
+        ext = {r.size: r.ms_per_image for r in rows if r.method == method and r.part == "extract"}
+        if len(ext) >= 2:
+            (s0, t0), (s1, t1) = list(ext.items())[0], list(ext.items())[-1]
+            print(f"scaling: {method} extract {s1} / {s0} = {t1 / t0:.2f}x")
     print(f"wrote {_finish(args, 'speed', {'rows': [asdict(r) for r in rows]}, skipped)}")
 
 
@@ -179,7 +186,9 @@ def add_bench_parser(sub) -> None:
 
     p = bench.add_parser("speed", help="median time per image, MACs, peak memory")
     common(p, 2048, 15)
-    p.set_defaults(methods="sobelnet,sift,orb,xfeat")
+    p.set_defaults(methods="sobelnet-paper,sobelnet-fast,sift,orb,xfeat")
+    p.add_argument("--tune-malloc", action="store_true",
+                   help="keep freed memory in the process (kornia_sobelnet.perf.tune_malloc; helps every method)")
     p.add_argument("--sizes", default="640x480,1280x960", help="WxH list")
     p.add_argument("--warmup", type=int, default=3)
     p.add_argument("--repeats", type=int, default=10)

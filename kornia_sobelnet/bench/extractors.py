@@ -158,20 +158,29 @@ def _disk(n: int, **_) -> Callable:
     return fn
 
 
-def _sobelnet(n: int, nms_size: int = 15, weights: str | None = None, **_) -> Callable:
-    from ..cli import build_feature
+def _sobelnet(config: str | None) -> Callable[..., Callable]:
+    """SobelNet + DesNet of a named configuration (None: the package default)."""
 
-    feat = build_feature(weights, n, nms_size, "cpu", say=lambda *_: None)
+    def build(n: int, nms_size: int = 15, weights: str | None = None, **_) -> Callable:
+        from ..cli import build_feature
 
-    def fn(rgb):
-        out = feat.extract(rgb)
-        return Features(out["keypoints"], out["descriptors"], out["scores"])
+        feat = build_feature(weights, n, nms_size, "cpu", say=lambda *_: None, config=config)
 
-    return fn
+        def fn(rgb):
+            out = feat.extract(rgb)
+            return Features(out["keypoints"], out["descriptors"], out["scores"])
+
+        return fn
+
+    return build
+
+
+#: bench names of our own configurations (``sobelnet`` is the package default) -> config
+SOBELNET_METHODS: dict[str, str | None] = {"sobelnet": None, "sobelnet-paper": "paper", "sobelnet-fast": "fast"}
 
 
 METHODS: dict[str, Callable[..., Callable]] = {
-    "sobelnet": _sobelnet,
+    **{name: _sobelnet(config) for name, config in SOBELNET_METHODS.items()},
     "sift": _opencv("SIFT_create", binary=False),
     "orb": _opencv("ORB_create", binary=True),
     "kornia_sift": _kornia_sift,

@@ -84,11 +84,12 @@ def _test_image(h: int, w: int) -> torch.Tensor:
 def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: int = 2048, threads: int = 2,
               warmup: int = 3, repeats: int = 10, batch: int = 1, device: str = "cpu", precision: str = "fp32",
               weights: str | None = None, nms_size: int = 15, skipped: dict | None = None) -> list[SpeedRow]:
-    """Rows of (method, part, size) timings. Methods other than ``sobelnet`` are timed on the whole extraction."""
+    """Rows of (method, part, size) timings. Methods other than ours (``sobelnet*``) are timed on the whole
+    extraction only."""
     from kornia.color import rgb_to_grayscale
 
     from ..cli import build_feature
-    from .extractors import PeerUnavailable, build_extractor
+    from .extractors import SOBELNET_METHODS, PeerUnavailable, build_extractor
 
     torch.set_num_threads(threads)
     with contextlib.suppress(ImportError):
@@ -109,8 +110,9 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
         rgb = _test_image(h, w)
         sift_ms = None
         for name in methods:
-            if name == "sobelnet":
-                feat = build_feature(weights, num_features, nms_size, device, say=lambda *_: None)
+            if name in SOBELNET_METHODS:
+                feat = build_feature(weights, num_features, nms_size, device, say=lambda *_: None,
+                                     config=SOBELNET_METHODS[name])
                 gray = rgb_to_grayscale(rgb)[None].to(device).repeat(batch, 1, 1, 1)
                 parts = {
                     "SobelNet": lambda: feat.sobelnet(gray),
@@ -123,7 +125,7 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
                         ms = time_fn(fn, warmup, repeats, device)
                     macs = {"SobelNet": feat.sobelnet.macs(h, w), "DesNet": feat.desnet.macs(h, w)}
                     g = macs.get(part, macs["SobelNet"] + macs["DesNet"]) / 1e9
-                    rows.append(SpeedRow("sobelnet", part, size, batch, ms, ms / batch, gmacs=g,
+                    rows.append(SpeedRow(name, part, size, batch, ms, ms / batch, gmacs=g,
                                          peak_mb=peak_rss_mb() if device == "cpu" else None))
                 continue
             if device != "cpu" and name in ("sift", "orb"):

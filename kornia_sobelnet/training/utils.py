@@ -5,17 +5,19 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..sobelnet import SobelNet
-from ..weights import packaged_weights
+from ..weights import config_weights_name, packaged_weights
 
 __all__ = ["load_sobelnet", "resolve_ckpt_path"]
 
 
-def load_sobelnet(path: str | None = None) -> SobelNet | None:
-    """The frozen detector of the descriptor stage: ``path``, else the packaged weights, else None (random)."""
+def load_sobelnet(path: str | None = None, config: str = "paper") -> SobelNet | None:
+    """The frozen detector of the descriptor stage: ``path``, else the packaged weights of ``config``, else None
+    (random)."""
     if path:
         return SobelNet.from_pretrained(path)
-    if packaged_weights("sobelnet") is not None:
-        return SobelNet.from_pretrained("sobelnet")
+    name = config_weights_name("sobelnet", config)
+    if packaged_weights(name) is not None:
+        return SobelNet.from_pretrained(name)
     return None
 
 
