@@ -44,15 +44,14 @@ def normalize_scores(score: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
 
 
 def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int) -> torch.Tensor:
-    """Per-axis parabola through the peak and its two neighbours; offsets clamped to [-0.5, 0.5]."""
-    pad = F.pad(score, (1, 1, 1, 1), mode="replicate")[:, 0]  # (B, H+2, W+2)
-    b = score.shape[0]
-    flat = pad.reshape(b, -1)
-    y, x = idx // w + 1, idx % w + 1
-    wp = w + 2
+    """Per-axis parabola through the peak and its two neighbours (replicated at the border); offsets clamped to
+    [-0.5, 0.5]. Only the 5 values per keypoint are gathered: no padded copy of the map."""
+    h = score.shape[-2]
+    flat = score.reshape(score.shape[0], -1)
+    y, x = idx // w, idx % w
 
     def at(dy: int, dx: int) -> torch.Tensor:
-        return flat.gather(1, (y + dy) * wp + (x + dx))
+        return flat.gather(1, (y + dy).clamp(0, h - 1) * w + (x + dx).clamp(0, w - 1))
 
     c = at(0, 0)
     offs = []

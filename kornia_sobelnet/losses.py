@@ -47,6 +47,7 @@ __all__ = [
     "warp_to",
     "cross_view_gaussian_loss",
     "multiscale_gaussian_loss",
+    "score_distillation_loss",
     "circle_loss",
 ]
 
@@ -195,6 +196,34 @@ def multiscale_gaussian_loss(score0: torch.Tensor, score1: torch.Tensor, h_01: t
                              image1: torch.Tensor, radii: Sequence[int] = (4, 6, 8), **kwargs) -> torch.Tensor:
     r"""Eq. (10): :math:`GL\_final = \sum_{r \in \{4,6,8\}} GL\_OSP_r + GL\_TSP_r`."""
     return sum(cross_view_gaussian_loss(score0, score1, h_01, image0, image1, r, **kwargs) for r in radii)
+
+
+def score_distillation_loss(student: torch.Tensor, teacher: torch.Tensor, valid: torch.Tensor | None = None,
+                            eps: float = 1e-3) -> torch.Tensor:
+    r"""Mean :math:`|\log(s + e) - \log(t + e)|` with :math:`e = \epsilon \max t` per image.
+
+    Not in the paper: it trains a lighter SobelNet (the ``fast`` configuration) to reproduce a trained one's score
+    map, so its keypoints follow the teacher's. The raw maps are compared (not max-normalised ones: the student
+    could then win by growing one huge peak that pushes every other normalised value to zero); the log compares
+    ratios, so weak-but-kept responses count as much as the peaks; ``e`` (``eps`` = the detector's default
+    ``score_ratio``) makes what detection discards anyway all look alike.
+
+    Args:
+        student: score maps being trained.
+        teacher: score maps of the frozen teacher for the same images.
+        valid: where the images hold content (warped views have empty corners); None = everywhere.
+        eps: floor relative to the teacher's per-image maximum.
+
+    Shape:
+        - student, teacher, valid: :math:`(B, 1, H, W)`
+        - Output: scalar
+    """
+    teacher = teacher.detach()
+    e = eps * teacher.flatten(1).amax(dim=1).clamp_min(1e-12).view(-1, 1, 1, 1)
+    d = (torch.log(student + e) - torch.log(teacher + e)).abs()
+    if valid is None:
+        return d.mean()
+    return (d * valid).sum() / valid.sum().clamp_min(1.0)
 
 
 def circle_loss(sim: torch.Tensor, m: float = 0.1, gamma: float = 1.0) -> torch.Tensor:

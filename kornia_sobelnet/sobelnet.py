@@ -22,15 +22,16 @@ sobelnet_default_conf: dict[str, Any] = {
     "kernel_size": 5,
     "share_weights": False,  # one conv stack per level, as the colours of Fig. 1 suggest
     "activation": "softplus",  # non-negative score: softplus | sigmoid
-    "padding": "reflect",  # conv padding: reflect (flat image -> flat map) | zeros (faster on CPU)
+    "padding": "reflect",  # conv padding: reflect (flat image -> flat map) | zeros (border artefacts, see below)
 }
 
 #: Named architectures (overrides of :data:`sobelnet_default_conf`): ``paper`` is Fig. 1 / Table IV; ``fast`` is the
-#: light configuration chosen by the speed / accuracy benchmark of docs/benchmarks.md (3x3 kernels, 4 channels,
-#: zero padding: 0.19 instead of 1.89 GMACs at 640x480).
+#: light configuration chosen by the speed / accuracy benchmark of docs/benchmarks.md (3x3 kernels, 4 channels:
+#: 0.19 instead of 1.89 GMACs at 640x480). Zero padding was tried for ``fast`` and dropped: training learns huge
+#: responses along the image border, and the per-image max normalisation then removes every inner keypoint.
 sobelnet_configs: dict[str, dict[str, Any]] = {
     "paper": {},
-    "fast": {"kernel_size": 3, "channels": 4, "padding": "zeros"},
+    "fast": {"kernel_size": 3, "channels": 4},
 }
 
 
@@ -107,7 +108,12 @@ class SobelNet(PretrainedMixin, nn.Module):
             f = block(sobel_magnitude(level).contiguous(memory_format=self._memory_format))
             if f.shape[-2:] != (h, w):
                 f = F.interpolate(f, size=(h, w), mode="bilinear", align_corners=False)
-            feats = f if feats is None else feats + f
+            if feats is None:
+                feats = f
+            elif feats.requires_grad or f.requires_grad:
+                feats = feats + f  # autograd: ReLU's backward needs its output untouched
+            else:
+                feats += f  # inference: no new full-resolution map
         out = self.head(feats)
         return torch.sigmoid(out) if self.conf["activation"] == "sigmoid" else F.softplus(out)
 

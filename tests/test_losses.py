@@ -1,9 +1,11 @@
 import math
 
+import pytest
 import torch
 
 from kornia_sobelnet.losses import (
     circle_loss,
+    score_distillation_loss,
     corner_point_map,
     cross_view_gaussian_loss,
     edge_mask,
@@ -168,3 +170,30 @@ class TestCircleLoss:
         circle_loss(sim).backward()
         assert bool(torch.isfinite(sim.grad).all())
         assert float(circle_loss(torch.ones(1, 1))) == 0.0
+
+
+class TestScoreDistillation:
+    def test_zero_for_the_teacher_and_scale_aware(self):
+        t = torch.rand(2, 1, 16, 16) ** 4
+        assert float(score_distillation_loss(t, t)) == 0.0
+        # a student that is the teacher times 10 is not the teacher: raw maps are compared
+        assert float(score_distillation_loss(10 * t, t)) > 1.0
+
+    def test_one_huge_peak_does_not_win(self):
+        """The degenerate student of max-normalised distillation (one peak, the rest ~0) must cost a lot."""
+        t = torch.rand(1, 1, 32, 32) ** 4
+        peak = torch.full_like(t, 1e-12)
+        peak[..., 5, 5] = 1e6
+        close = t * (1 + 0.1 * torch.randn_like(t)).clamp(0.5, 1.5)
+        assert float(score_distillation_loss(close, t)) < 0.2 < float(score_distillation_loss(peak, t))
+
+    def test_valid_mask_and_gradient(self):
+        t = torch.rand(1, 1, 8, 8)
+        t[..., 0, 0] = 2.0  # the teacher's max (which sets the floor) lies inside the valid part
+        s = torch.rand(1, 1, 8, 8, requires_grad=True)
+        valid = torch.zeros(1, 1, 8, 8)
+        valid[..., :4, :] = 1.0
+        loss = score_distillation_loss(s, t, valid)
+        loss.backward()
+        assert bool(torch.isfinite(s.grad).all()) and float(s.grad[..., 4:, :].abs().sum()) == 0.0
+        assert float(loss) == pytest.approx(float(score_distillation_loss(s[..., :4, :], t[..., :4, :])), rel=1e-6)

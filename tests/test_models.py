@@ -12,9 +12,9 @@ class TestNamedConfigs:
         assert set(sobelnet_configs) == set(desnet_configs) == {"paper", "fast"}
         paper, fast = SobelNet(config="paper"), SobelNet(config="fast")
         assert paper.conf == SobelNet().conf  # paper is the default architecture
-        assert (fast.conf["kernel_size"], fast.conf["channels"], fast.conf["padding"]) == (3, 4, "zeros")
+        assert (fast.conf["kernel_size"], fast.conf["channels"], fast.conf["padding"]) == (3, 4, "reflect")
         assert fast.macs() < 0.15 * paper.macs()
-        assert fast.head.padding_mode == "zeros" and paper.head.padding_mode == "reflect"
+        assert SobelNet(config="fast", padding="zeros").head.padding_mode == "zeros"
         dp, df = DesNet(config="paper"), DesNet(config="fast")
         assert (df.stride, df.dim) == (dp.stride, dp.dim) == (8, 128)  # same descriptor interface
         assert df.macs() < 0.25 * dp.macs()

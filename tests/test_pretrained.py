@@ -6,27 +6,35 @@ import pytest
 import torch
 from kornia.geometry.transform import warp_perspective
 
-from kornia_sobelnet import SobelNetDesNet
+from kornia_sobelnet import DesNet, SobelNet, SobelNetDesNet
 from kornia_sobelnet.matching import fit_geometry, match_descriptors
 from kornia_sobelnet.metrics import corner_error, warp_points
 
 pytestmark = pytest.mark.skipif(not SobelNetDesNet.has_packaged_weights(), reason="no packaged weights yet")
 
 
+@pytest.fixture(scope="module", params=["paper", "fast"])
+def config(request):
+    if not SobelNetDesNet.has_packaged_weights(request.param):
+        pytest.skip(f"no packaged weights for the {request.param} configuration")
+    return request.param
+
+
 @pytest.fixture(scope="module")
-def feat():
-    return SobelNetDesNet(pretrained=True, num_features=2048, nms_size=5).eval()
+def feat(config):
+    return SobelNetDesNet(pretrained=True, config=config, num_features=2048, nms_size=5).eval()
 
 
-def test_packaged_weights_load_without_download(feat, monkeypatch):
+def test_packaged_weights_load_without_download(config, monkeypatch):
     import torch.hub
 
     def no_download(*a, **k):
         raise AssertionError("tried to download")
 
     monkeypatch.setattr(torch.hub, "load_state_dict_from_url", no_download)
-    f = SobelNetDesNet(pretrained=True)
+    f = SobelNetDesNet(pretrained=True, config=config)
     assert f.sobelnet.head.weight.abs().sum() > 0
+    assert f.sobelnet.conf == SobelNet(config=config).conf and f.desnet.conf == DesNet(config=config).conf
 
 
 def test_photo_and_warped_copy(feat, graffiti):

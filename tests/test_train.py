@@ -67,6 +67,30 @@ def test_instantiate(stage, tmp_path):
     assert torch.isfinite(loss) and loss.requires_grad
 
 
+def test_instantiate_fast_distillation(tmp_path):
+    """arch=fast with a teacher: the fast SobelNet learns from the packaged paper one (docs/training.md)."""
+    from kornia_sobelnet import SobelNet, SobelNetDesNet
+
+    if not SobelNetDesNet.has_packaged_weights("paper"):
+        pytest.skip("no packaged paper SobelNet to distil from")
+    cfg = _compose(["stage=detector", "arch=fast", "teacher_weights=sobelnet", "model.gaussian_weight=0",
+                    f"paths.output_dir={tmp_path}", "data.crop=[64,64]", "data.val_pairs=2"])
+    dm = instantiate(cfg.data)
+    dm.setup("fit")
+    batch = next(iter(dm.val_dataloader()))
+    model = instantiate(cfg.model)
+    assert model.net.conf == SobelNet(config="fast").conf and model.teacher.conf == SobelNet().conf
+    assert not any(p.requires_grad for p in model.teacher.parameters())
+    opt = model.configure_optimizers()
+    assert sum(p.numel() for g in opt.param_groups for p in g["params"]) == sum(p.numel() for p in model.net.parameters())
+    loss = model.training_step(batch, 0)
+    assert torch.isfinite(loss) and loss.requires_grad
+    model.train()
+    assert not model.teacher.training
+    with pytest.raises(ValueError, match="nothing to train"):
+        type(model)(model.net, cfg.model.optimizer, gaussian_weight=0.0)
+
+
 def test_data_folder_overrides(tmp_path):
     cfg = _compose(["data=coco", "data.root=/data/coco", "data.min_size=500", "data.transform.rotation=45"])
     assert cfg.data.min_size == 500 and cfg.data.root == "/data/coco" and cfg.data.transform.rotation == 45

@@ -12,7 +12,7 @@ import torch.nn.functional as F
 from ..data.sampling import sample_positions
 from ..desnet import DesNet
 from ..detector import detect_keypoints, normalize_scores
-from ..losses import circle_loss, multiscale_gaussian_loss
+from ..losses import circle_loss, multiscale_gaussian_loss, score_distillation_loss
 from ..metrics import match_errors, mutual_nn_pairs, repeatability
 from ..ops import sample_descriptors
 from ..sobelnet import SobelNet
@@ -53,6 +53,10 @@ class _Stage(pl.LightningModule):
 class DetectorModule(_Stage):
     r"""SobelNet trained with the multi-scale cross-view Gaussian loss (eq. 10); validated by repeatability.
 
+    Optionally (not in the paper) a frozen ``teacher`` SobelNet adds :func:`~kornia_sobelnet.losses.
+    score_distillation_loss`: the ``fast`` configuration is trained that way from the paper's network
+    (docs/training.md). The total is ``gaussian_weight * GL + distill_weight * distillation``.
+
     Args:
         net: the SobelNet to train.
         optimizer: partial optimizer (Hydra ``_partial_: true``).
@@ -60,29 +64,60 @@ class DetectorModule(_Stage):
         loss: options of :func:`~kornia_sobelnet.losses.multiscale_gaussian_loss` (radii, alpha, sigma_ratio,
             padding, detach_weights, nms_size).
         val: detection settings for ``val/rep`` (num_features, nms_size, threshold, border).
+        teacher: frozen SobelNet to distil from (None: no distillation term).
+        gaussian_weight: weight of the Gaussian loss (0 skips computing it).
+        distill_weight: weight of the distillation loss (used only with a teacher).
     """
 
     def __init__(self, net: SobelNet, optimizer: Callable, scheduler: Callable | None = None,
-                 loss: dict[str, Any] | None = None, val: dict[str, Any] | None = None) -> None:
+                 loss: dict[str, Any] | None = None, val: dict[str, Any] | None = None,
+                 teacher: SobelNet | None = None, gaussian_weight: float = 1.0, distill_weight: float = 1.0) -> None:
         super().__init__(optimizer, scheduler)
-        self.save_hyperparameters(ignore=["net", "optimizer", "scheduler"], logger=False)
+        self.save_hyperparameters(ignore=["net", "optimizer", "scheduler", "teacher"], logger=False)
         self.net = net
         self.loss_conf = dict(loss or {})
         if "radii" in self.loss_conf:
             self.loss_conf["radii"] = tuple(self.loss_conf["radii"])
         self.val_conf = {"num_features": 512, "nms_size": 5, "threshold": 3.0, "border": 8, **(val or {})}
+        self.teacher = teacher.eval().requires_grad_(False) if teacher is not None else None
+        self.gaussian_weight = float(gaussian_weight)
+        self.distill_weight = float(distill_weight) if teacher is not None else 0.0
+        if self.gaussian_weight <= 0 and self.distill_weight <= 0:
+            raise ValueError("nothing to train: gaussian_weight is 0 and there is no teacher (teacher_weights=...) "
+                             "with a positive distill_weight")
+
+    def train(self, mode: bool = True):  # the frozen teacher always stays in eval mode
+        super().train(mode)
+        if self.teacher is not None:
+            self.teacher.eval()
+        return self
+
+    def _loss(self, batch: dict[str, torch.Tensor], s0: torch.Tensor, s1: torch.Tensor, stage: str) -> torch.Tensor:
+        bs = s0.shape[0]
+        loss = s0.new_zeros(())
+        if self.gaussian_weight > 0:
+            gl = multiscale_gaussian_loss(s0, s1, batch["H"], batch["image0"], batch["image1"],
+                                          valid0=batch["valid0"], valid1=batch["valid1"], **self.loss_conf)
+            self.log(f"{stage}/gaussian", gl, batch_size=bs)
+            loss = loss + self.gaussian_weight * gl
+        if self.distill_weight > 0:
+            with torch.no_grad():
+                t0, t1 = self.teacher(batch["image0"]), self.teacher(batch["image1"])
+            dl = 0.5 * (score_distillation_loss(s0, t0, batch["valid0"]) + score_distillation_loss(s1, t1,
+                                                                                                     batch["valid1"]))
+            self.log(f"{stage}/distill", dl, batch_size=bs)
+            loss = loss + self.distill_weight * dl
+        return loss
 
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
         s0, s1 = self.net(batch["image0"]), self.net(batch["image1"])
-        loss = multiscale_gaussian_loss(s0, s1, batch["H"], batch["image0"], batch["image1"],
-                                        valid0=batch["valid0"], valid1=batch["valid1"], **self.loss_conf)
+        loss = self._loss(batch, s0, s1, "train")
         self.log("train/loss", loss, prog_bar=True, batch_size=s0.shape[0])
         return loss
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
         s0, s1 = self.net(batch["image0"]), self.net(batch["image1"])
-        loss = multiscale_gaussian_loss(s0, s1, batch["H"], batch["image0"], batch["image1"],
-                                        valid0=batch["valid0"], valid1=batch["valid1"], **self.loss_conf)
+        loss = self._loss(batch, s0, s1, "val")
         k0, k1 = _detect(s0, batch["valid0"], self.val_conf), _detect(s1, batch["valid1"], self.val_conf)
         reps, nums = [], []
         for b in range(s0.shape[0]):

@@ -7,7 +7,7 @@ from pathlib import Path
 from ..sobelnet import SobelNet
 from ..weights import config_weights_name, packaged_weights
 
-__all__ = ["load_sobelnet", "resolve_ckpt_path"]
+__all__ = ["load_sobelnet", "load_teacher", "resolve_ckpt_path"]
 
 
 def load_sobelnet(path: str | None = None, config: str = "paper") -> SobelNet | None:
@@ -19,6 +19,11 @@ def load_sobelnet(path: str | None = None, config: str = "paper") -> SobelNet | 
     if packaged_weights(name) is not None:
         return SobelNet.from_pretrained(name)
     return None
+
+
+def load_teacher(path: str | None = None) -> SobelNet | None:
+    """The SobelNet to distil from: a weights file or a packaged name (``sobelnet``: the paper network), or None."""
+    return SobelNet.from_pretrained(path) if path else None
 
 
 def resolve_ckpt_path(ckpt_path: str | None, output_dir: str | Path) -> str | None:
