@@ -160,6 +160,8 @@ class SobelNetDetector(nn.Module):
     def keypoints(self, image: torch.Tensor, mask: torch.Tensor | None = None) -> Keypoints:
         """Keypoint slots of ``image``; where ``mask`` (B,1,H,W) is zero nothing is detected."""
         score = self.sobelnet(image)
+        if score.dtype in (torch.float16, torch.bfloat16):  # autocast: keypoint coordinates need float32
+            score = score.float()
         if mask is not None:
             if mask.shape[0] != image.shape[0] or mask.shape[-2:] != image.shape[-2:] or mask.dim() != 4:
                 raise ValueError(f"mask must have shape {(image.shape[0], 1, *image.shape[-2:])}, got {tuple(mask.shape)}")

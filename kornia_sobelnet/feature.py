@@ -24,7 +24,7 @@ default_conf: dict[str, Any] = dict(detector_default_conf)
 #: Named SobelNet + DesNet architectures (``sobelnet_configs`` / ``desnet_configs``), each with packaged weights.
 CONFIGS: tuple[str, ...] = ("paper", "fast")
 #: The configuration ``SobelNetDesNet()`` builds; picked by the speed / accuracy trade-off in docs/benchmarks.md.
-DEFAULT_CONFIG: str = "paper"
+DEFAULT_CONFIG: str = "fast"
 
 
 def single_image_features(kp: Keypoints, descs: torch.Tensor, img: torch.Tensor) -> dict[str, torch.Tensor]:

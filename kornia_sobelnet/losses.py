@@ -26,7 +26,7 @@ One equation, one function; each docstring cites it. Choices where the paper is 
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Callable, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -198,32 +198,41 @@ def multiscale_gaussian_loss(score0: torch.Tensor, score1: torch.Tensor, h_01: t
     return sum(cross_view_gaussian_loss(score0, score1, h_01, image0, image1, r, **kwargs) for r in radii)
 
 
-def score_distillation_loss(student: torch.Tensor, teacher: torch.Tensor, valid: torch.Tensor | None = None,
-                            eps: float = 1e-3) -> torch.Tensor:
-    r"""Mean :math:`|\log(s + e) - \log(t + e)|` with :math:`e = \epsilon \max t` per image.
+def score_distillation_loss(student_logits: torch.Tensor, teacher_logits: torch.Tensor,
+                            activate: Callable[[torch.Tensor], torch.Tensor] = F.softplus,
+                            valid: torch.Tensor | None = None, eps: float = 1e-3) -> torch.Tensor:
+    r"""Teach a light SobelNet the score map of a trained one (not in the paper; the ``fast`` configuration).
 
-    Not in the paper: it trains a lighter SobelNet (the ``fast`` configuration) to reproduce a trained one's score
-    map, so its keypoints follow the teacher's. The raw maps are compared (not max-normalised ones: the student
-    could then win by growing one huge peak that pushes every other normalised value to zero); the log compares
-    ratios, so weak-but-kept responses count as much as the peaks; ``e`` (``eps`` = the detector's default
-    ``score_ratio``) makes what detection discards anyway all look alike.
+    With :math:`t = act(x_t)`, :math:`s = act(x_s)` and the floor :math:`e = \epsilon \max t` per image (``eps`` =
+    the detector's default ``score_ratio``, below which detection discards a response), the loss is
+
+    .. math:: \mathrm{mean}_{t > e} |x_s - x_t| + \mathrm{mean}_{t \le e} \max(0, \log s - \log e)
+
+    where the teacher responds, the student copies its logits (no saturated softplus in the way of the gradient);
+    elsewhere it only has to stay below the floor. The two means are balanced, so the few responding pixels count
+    as much as the large background. Earlier variants on normalised or raw maps let the student win by growing one
+    peak or by predicting zero everywhere (docs/training.md).
 
     Args:
-        student: score maps being trained.
-        teacher: score maps of the frozen teacher for the same images.
+        student_logits: :meth:`SobelNet.logits` of the network being trained.
+        teacher_logits: the frozen teacher's logits for the same images (no gradient flows into them).
+        activate: the final activation of both networks (:meth:`SobelNet.activate`).
         valid: where the images hold content (warped views have empty corners); None = everywhere.
         eps: floor relative to the teacher's per-image maximum.
 
     Shape:
-        - student, teacher, valid: :math:`(B, 1, H, W)`
+        - student_logits, teacher_logits, valid: :math:`(B, 1, H, W)`
         - Output: scalar
     """
-    teacher = teacher.detach()
-    e = eps * teacher.flatten(1).amax(dim=1).clamp_min(1e-12).view(-1, 1, 1, 1)
-    d = (torch.log(student + e) - torch.log(teacher + e)).abs()
-    if valid is None:
-        return d.mean()
-    return (d * valid).sum() / valid.sum().clamp_min(1.0)
+    xt = teacher_logits.detach()
+    t = activate(xt)
+    e = eps * t.flatten(1).amax(dim=1).clamp_min(1e-12).view(-1, 1, 1, 1)
+    valid = torch.ones_like(t) if valid is None else (valid > 0).to(t.dtype)
+    fg = (t > e).to(t.dtype) * valid
+    bg = valid - fg
+    d_fg = (student_logits - xt).abs()
+    d_bg = F.relu(torch.log(activate(student_logits).clamp_min(1e-30)) - torch.log(e))
+    return (d_fg * fg).sum() / fg.sum().clamp_min(1.0) + (d_bg * bg).sum() / bg.sum().clamp_min(1.0)
 
 
 def circle_loss(sim: torch.Tensor, m: float = 0.1, gamma: float = 1.0) -> torch.Tensor:

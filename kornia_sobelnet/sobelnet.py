@@ -101,6 +101,18 @@ class SobelNet(PretrainedMixin, nn.Module):
 
     def forward_unchecked(self, image: torch.Tensor) -> torch.Tensor:
         """The computation of :meth:`forward` without the input checks (for export and tracing)."""
+        return self.activate(self.logits_unchecked(image))
+
+    def logits(self, image: torch.Tensor) -> torch.Tensor:
+        """The score map before the final activation (``forward = activate(logits)``); used by distillation."""
+        check_image(image)
+        return self.logits_unchecked(image)
+
+    def activate(self, logits: torch.Tensor) -> torch.Tensor:
+        """The final activation: softplus (default) or sigmoid."""
+        return torch.sigmoid(logits) if self.conf["activation"] == "sigmoid" else F.softplus(logits)
+
+    def logits_unchecked(self, image: torch.Tensor) -> torch.Tensor:
         h, w = image.shape[-2:]
         feats = None
         for i, level in enumerate(image_pyramid(image, self.conf["scales"])):
@@ -114,8 +126,7 @@ class SobelNet(PretrainedMixin, nn.Module):
                 feats = feats + f  # autograd: ReLU's backward needs its output untouched
             else:
                 feats += f  # inference: no new full-resolution map
-        out = self.head(feats)
-        return torch.sigmoid(out) if self.conf["activation"] == "sigmoid" else F.softplus(out)
+        return self.head(feats)
 
     def macs(self, height: int = 480, width: int = 640) -> int:
         """Multiply-accumulates of the convolutions for one ``height x width`` image (Table IV counts these)."""

@@ -149,6 +149,24 @@ def test_speed_cli(tmp_path, capsys):
     assert all(r["median_ms"] > 0 for r in rows)
 
 
+def test_speed_cli_both_configs_bf16_and_malloc(tmp_path, capsys):
+    assert main(["bench", "speed", "--methods", "sobelnet-paper,sobelnet-fast", "--sizes", "160x120", "--warmup", "1",
+                 "--repeats", "2", "--precision", "bf16", "--tune-malloc", "--out", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    assert "bf16" in text and "malloc" in text
+    rows = json.loads((tmp_path / "speed.json").read_text())["rows"]
+    gmacs = {r["method"]: r["gmacs"] for r in rows if r["part"] == "extract"}
+    assert set(gmacs) == {"sobelnet-paper", "sobelnet-fast"}
+    assert gmacs["sobelnet-fast"] < 0.3 * gmacs["sobelnet-paper"]  # the named configurations really differ
+
+
+def test_homography_bf16_keeps_float32_keypoints():
+    ex = build_extractor("sobelnet-fast", 200, nms_size=5, precision="bf16")
+    f = ex(torch.rand(3, 96, 128))
+    assert f.keypoints.dtype == torch.float32 and f.descriptors.dtype == torch.float32
+    assert f.keypoints.shape[0] > 0
+
+
 def test_missing_peer_is_reported_not_dropped(tmp_path, capsys, monkeypatch):
     import kornia_sobelnet.bench.extractors as ex
 

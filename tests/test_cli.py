@@ -46,6 +46,24 @@ def test_extract_writes_npz(tmp_path):
     assert d["image_size"].tolist() == [640, 512]
 
 
+@pytest.mark.parametrize("config", ["paper", "fast"])
+def test_config_option_picks_the_architecture(tmp_path, capsys, config):
+    from kornia_sobelnet import SobelNet, SobelNetDesNet
+
+    p0, _, _ = sample_pair()
+    assert main(["extract", str(p0), "--out", str(tmp_path), "--max-keypoints", "50", "--config", config]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    if SobelNetDesNet.has_packaged_weights(config):
+        assert f"({config} configuration)" in first
+    assert np.load(tmp_path / "graffiti_1.npz")["descriptors"].shape[1] == 128
+    from kornia_sobelnet.cli import build_feature
+
+    feat = build_feature(None, 50, 5, "cpu", say=lambda *_: None, config=config)
+    assert feat.sobelnet.conf == SobelNet(config=config).conf
+    with pytest.raises(SystemExit):
+        main(["extract", str(p0), "--out", str(tmp_path), "--config", "tiny"])
+
+
 def test_missing_and_corrupt_files(tmp_path, capsys):
     assert main(["match", str(tmp_path / "nope.png"), str(tmp_path / "nope2.png")]) == 2
     assert "not found" in capsys.readouterr().err

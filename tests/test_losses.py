@@ -174,26 +174,31 @@ class TestCircleLoss:
 
 class TestScoreDistillation:
     def test_zero_for_the_teacher_and_scale_aware(self):
-        t = torch.rand(2, 1, 16, 16) ** 4
-        assert float(score_distillation_loss(t, t)) == 0.0
-        # a student that is the teacher times 10 is not the teacher: raw maps are compared
-        assert float(score_distillation_loss(10 * t, t)) > 1.0
+        xt = 4 * torch.randn(2, 1, 16, 16)
+        assert float(score_distillation_loss(xt, xt)) == 0.0
+        assert float(score_distillation_loss(xt + 3.0, xt)) > 1.0  # a student 3 logits above is not the teacher
 
-    def test_one_huge_peak_does_not_win(self):
-        """The degenerate student of max-normalised distillation (one peak, the rest ~0) must cost a lot."""
-        t = torch.rand(1, 1, 32, 32) ** 4
-        peak = torch.full_like(t, 1e-12)
-        peak[..., 5, 5] = 1e6
-        close = t * (1 + 0.1 * torch.randn_like(t)).clamp(0.5, 1.5)
-        assert float(score_distillation_loss(close, t)) < 0.2 < float(score_distillation_loss(peak, t))
+    def test_degenerate_students_cost_a_lot(self):
+        """Zero everywhere, or one huge peak: the traps of distilling normalised / raw maps."""
+        xt = 4 * torch.randn(1, 1, 32, 32)
+        zero = torch.full_like(xt, -60.0)
+        peak = zero.clone()
+        peak[..., 5, 5] = 1e3
+        close = xt + 0.1 * torch.randn_like(xt)
+        good = float(score_distillation_loss(close, xt))
+        assert good < 0.2
+        assert float(score_distillation_loss(zero, xt)) > 10 * good
+        assert float(score_distillation_loss(peak, xt)) > 10 * good
 
-    def test_valid_mask_and_gradient(self):
-        t = torch.rand(1, 1, 8, 8)
-        t[..., 0, 0] = 2.0  # the teacher's max (which sets the floor) lies inside the valid part
-        s = torch.rand(1, 1, 8, 8, requires_grad=True)
+    def test_gradient_reaches_a_saturated_student(self):
+        xs = torch.full((1, 1, 8, 8), -60.0, requires_grad=True)  # softplus(-60) ~ 1e-26: no gradient through it
+        xt = torch.randn(1, 1, 8, 8)
+        score_distillation_loss(xs, xt).backward()
+        assert float(xs.grad.abs().sum()) > 0.1
+
+    def test_valid_mask(self):
+        xt, xs = torch.randn(1, 1, 8, 8), torch.randn(1, 1, 8, 8, requires_grad=True)
         valid = torch.zeros(1, 1, 8, 8)
         valid[..., :4, :] = 1.0
-        loss = score_distillation_loss(s, t, valid)
-        loss.backward()
-        assert bool(torch.isfinite(s.grad).all()) and float(s.grad[..., 4:, :].abs().sum()) == 0.0
-        assert float(loss) == pytest.approx(float(score_distillation_loss(s[..., :4, :], t[..., :4, :])), rel=1e-6)
+        score_distillation_loss(xs, xt, valid=valid).backward()
+        assert bool(torch.isfinite(xs.grad).all()) and float(xs.grad[..., 4:, :].abs().sum()) == 0.0

@@ -38,7 +38,8 @@ def _build(names: list[str], args) -> tuple[list, dict[str, str]]:
     extractors, skipped = [], {}
     for n in names:
         try:
-            extractors.append(build_extractor(n, args.max_keypoints, nms_size=args.nms_size, weights=args.weights))
+            extractors.append(build_extractor(n, args.max_keypoints, nms_size=args.nms_size, weights=args.weights,
+                                              precision=getattr(args, "precision", "fp32")))
         except PeerUnavailable as e:
             skipped[n] = str(e)
     return extractors, skipped
@@ -75,7 +76,7 @@ def cmd_homography(args) -> None:
     summary = summarize(results)
     print(_header(args, "homography"))
     print(f"{len(pairs)} pairs from {args.root}; max {args.max_keypoints} keypoints, NMS {args.nms_size} (SobelNet), "
-          "mutual-NN matching, RANSAC 3 px")
+          f"mutual-NN matching, RANSAC 3 px; SobelNet precision {args.precision}")
     rows = []
     for m, by_split in summary.items():
         for split, s in by_split.items():
@@ -176,6 +177,8 @@ def add_bench_parser(sub) -> None:
     p = bench.add_parser("homography", help="HPatches-layout folder: Rep, M.S, MMA, homography accuracy")
     p.add_argument("root")
     common(p, 5000, 15)
+    p.add_argument("--precision", default="fp32", choices=["fp32", "bf16"],
+                   help="CPU autocast for our methods (sobelnet*): bf16 is fast on CPUs with AMX / AVX512-BF16")
     p.set_defaults(func=cmd_homography)
 
     p = bench.add_parser("multiview", help="scenes with cameras.json: pose AUC, F recall, inliers")

@@ -161,14 +161,18 @@ def _disk(n: int, **_) -> Callable:
 def _sobelnet(config: str | None) -> Callable[..., Callable]:
     """SobelNet + DesNet of a named configuration (None: the package default)."""
 
-    def build(n: int, nms_size: int = 15, weights: str | None = None, **_) -> Callable:
+    def build(n: int, nms_size: int = 15, weights: str | None = None, precision: str = "fp32", **_) -> Callable:
+        import contextlib
+
         from ..cli import build_feature
 
         feat = build_feature(weights, n, nms_size, "cpu", say=lambda *_: None, config=config)
+        amp = {"fp32": None, "bf16": torch.bfloat16, "fp16": torch.float16}[precision]
 
         def fn(rgb):
-            out = feat.extract(rgb)
-            return Features(out["keypoints"], out["descriptors"], out["scores"])
+            with torch.autocast("cpu", dtype=amp) if amp is not None else contextlib.nullcontext():
+                out = feat.extract(rgb)
+            return Features(out["keypoints"].float(), out["descriptors"].float(), out["scores"].float())
 
         return fn
 

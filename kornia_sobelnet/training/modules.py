@@ -80,6 +80,9 @@ class DetectorModule(_Stage):
             self.loss_conf["radii"] = tuple(self.loss_conf["radii"])
         self.val_conf = {"num_features": 512, "nms_size": 5, "threshold": 3.0, "border": 8, **(val or {})}
         self.teacher = teacher.eval().requires_grad_(False) if teacher is not None else None
+        if teacher is not None and teacher.conf["activation"] != net.conf["activation"]:
+            raise ValueError(f"the teacher's activation ({teacher.conf['activation']}) must be the student's "
+                             f"({net.conf['activation']}): the distillation compares logits")
         self.gaussian_weight = float(gaussian_weight)
         self.distill_weight = float(distill_weight) if teacher is not None else 0.0
         if self.gaussian_weight <= 0 and self.distill_weight <= 0:
@@ -92,7 +95,9 @@ class DetectorModule(_Stage):
             self.teacher.eval()
         return self
 
-    def _loss(self, batch: dict[str, torch.Tensor], s0: torch.Tensor, s1: torch.Tensor, stage: str) -> torch.Tensor:
+    def _scores_and_loss(self, batch: dict[str, torch.Tensor], stage: str):
+        x0, x1 = self.net.logits(batch["image0"]), self.net.logits(batch["image1"])
+        s0, s1 = self.net.activate(x0), self.net.activate(x1)
         bs = s0.shape[0]
         loss = s0.new_zeros(())
         if self.gaussian_weight > 0:
@@ -102,22 +107,21 @@ class DetectorModule(_Stage):
             loss = loss + self.gaussian_weight * gl
         if self.distill_weight > 0:
             with torch.no_grad():
-                t0, t1 = self.teacher(batch["image0"]), self.teacher(batch["image1"])
-            dl = 0.5 * (score_distillation_loss(s0, t0, batch["valid0"]) + score_distillation_loss(s1, t1,
-                                                                                                     batch["valid1"]))
+                t0, t1 = self.teacher.logits(batch["image0"]), self.teacher.logits(batch["image1"])
+            act = self.net.activate
+            dl = 0.5 * (score_distillation_loss(x0, t0, act, batch["valid0"])
+                        + score_distillation_loss(x1, t1, act, batch["valid1"]))
             self.log(f"{stage}/distill", dl, batch_size=bs)
             loss = loss + self.distill_weight * dl
-        return loss
+        return s0, s1, loss
 
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        s0, s1 = self.net(batch["image0"]), self.net(batch["image1"])
-        loss = self._loss(batch, s0, s1, "train")
+        s0, _, loss = self._scores_and_loss(batch, "train")
         self.log("train/loss", loss, prog_bar=True, batch_size=s0.shape[0])
         return loss
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
-        s0, s1 = self.net(batch["image0"]), self.net(batch["image1"])
-        loss = self._loss(batch, s0, s1, "val")
+        s0, s1, loss = self._scores_and_loss(batch, "val")
         k0, k1 = _detect(s0, batch["valid0"], self.val_conf), _detect(s1, batch["valid1"], self.val_conf)
         reps, nums = [], []
         for b in range(s0.shape[0]):
