@@ -23,13 +23,13 @@ def sample_pair() -> tuple[Path, Path, Path]:
 
 
 def build_feature(weights: str | None, max_keypoints: int, nms_size: int, device: str, say=print,
-                  config: str | None = None):
+                  config: str | None = None, desnet_precision: str = "fp32"):
     """The extractor a command uses: ``--weights`` folder, else packaged weights of ``config`` (default:
     :data:`~kornia_sobelnet.feature.DEFAULT_CONFIG`), else random (and says so)."""
     from .feature import SobelNetDesNet
 
     config = config or DEFAULT_CONFIG
-    kw = dict(num_features=max_keypoints, nms_size=nms_size, config=config)
+    kw = dict(num_features=max_keypoints, nms_size=nms_size, config=config, desnet_precision=desnet_precision)
     if weights:
         feat = SobelNetDesNet.from_pretrained(weights, **kw)
         say(f"Using weights from {weights}")
@@ -49,6 +49,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, choices=CONFIGS,
                    help=f"named architecture whose packaged weights to use (default: {DEFAULT_CONFIG})")
     p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
+    p.add_argument("--desnet-precision", default="fp32", choices=["fp32", "bf16"],
+                   help="bf16: DesNet under bf16 autocast (fast on CPUs with AMX)")
     p.add_argument("--max-keypoints", type=int, default=2048, help="keypoints per image (top-k)")
     p.add_argument("--nms-size", type=int, default=5, help="NMS window in pixels, odd (paper: 15 HPatches, 3 ETH)")
 
@@ -59,7 +61,8 @@ def cmd_match(args: argparse.Namespace, feat=None) -> dict:
     from .viz import draw_matches
 
     if feat is None:
-        feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config)
+        feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,
+                         desnet_precision=args.desnet_precision)
     rgb = [read_image(p) for p in (args.image0, args.image1)]
     t0 = time.perf_counter()
     f0, f1 = (feat.extract(im.permute(1, 2, 0).numpy()) for im in rgb)
@@ -99,7 +102,8 @@ def cmd_match(args: argparse.Namespace, feat=None) -> dict:
 
 
 def cmd_demo(args: argparse.Namespace) -> dict:
-    feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config)  # first line: which weights
+    feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,
+                         desnet_precision=args.desnet_precision)  # first line: which weights
     im0, im1, h = sample_pair()
     print(f"demo: matching the shipped pair {im0.name} -> {im1.name} (HPatches v_graffiti, viewpoint change)")
     args.image0, args.image1, args.gt_homography = str(im0), str(im1), str(h)
@@ -121,7 +125,8 @@ def cmd_extract(args: argparse.Namespace) -> None:
             raise SystemExit(f"error: {p} does not exist")
     if not paths:
         raise SystemExit("error: no images found")
-    feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config)
+    feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,
+                         desnet_precision=args.desnet_precision)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     names: set[str] = set()
@@ -137,7 +142,8 @@ def cmd_extract(args: argparse.Namespace) -> None:
 def cmd_export(args: argparse.Namespace) -> None:
     from .export import export_onnx
 
-    feat = build_feature(args.weights, args.max_keypoints, args.nms_size, "cpu", config=args.config)
+    feat = build_feature(args.weights, args.max_keypoints, args.nms_size, "cpu", config=args.config,
+                         desnet_precision=args.desnet_precision)
     for p in export_onnx(feat, args.out, args.opset):
         print(f"wrote {p}")
 

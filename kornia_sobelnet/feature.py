@@ -18,8 +18,10 @@ from .weights import config_weights_name, packaged_weights
 
 __all__ = ["DesNetDescriptor", "SobelNetDesNet", "default_conf", "CONFIGS", "DEFAULT_CONFIG"]
 
-#: Everything a user may set, at a glance (detector options of :data:`detector_default_conf`).
-default_conf: dict[str, Any] = dict(detector_default_conf)
+#: Everything a user may set, at a glance: the detector options of :data:`detector_default_conf`, plus
+#: ``desnet_precision``: ``bf16`` runs DesNet under bf16 autocast (2.3x faster on CPUs with AMX, docs/benchmarks.md;
+#: descriptors are returned in float32 either way).
+default_conf: dict[str, Any] = {**detector_default_conf, "desnet_precision": "fp32"}
 
 #: Named SobelNet + DesNet architectures (``sobelnet_configs`` / ``desnet_configs``), each with packaged weights.
 CONFIGS: tuple[str, ...] = ("paper", "fast")
@@ -48,13 +50,27 @@ class DesNetDescriptor(nn.Module):
         - Output: :math:`(B, N, D)`
     """
 
-    def __init__(self, desnet: DesNet | None = None) -> None:
+    def __init__(self, desnet: DesNet | None = None, precision: str = "fp32") -> None:
         super().__init__()
+        if precision not in _AUTOCAST:
+            raise ValueError(f"desnet_precision must be one of {sorted(_AUTOCAST)}, got {precision!r}")
         self.desnet = desnet if desnet is not None else DesNet()
+        self.precision = precision
+
+    def describe(self, img: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
+        """Float32 descriptors (B, N, D) at pixel positions ``xy`` (B, N, 2), DesNet run in ``precision``."""
+        amp = _AUTOCAST[self.precision]
+        if amp is None:
+            return self.desnet.describe(img, xy)
+        with torch.autocast(device_type=img.device.type, dtype=amp):
+            return self.desnet.describe(img, xy).float()
 
     def forward(self, img: torch.Tensor, lafs: torch.Tensor) -> torch.Tensor:
-        descs = self.desnet.describe(img, get_laf_center(lafs))
+        descs = self.describe(img, get_laf_center(lafs))
         return descs * laf_is_filled(lafs)[..., None].to(descs.dtype)
+
+
+_AUTOCAST: dict[str, torch.dtype | None] = {"fp32": None, "bf16": torch.bfloat16, "fp16": torch.float16}
 
 
 class SobelNetDesNet(LocalFeature):
@@ -71,7 +87,7 @@ class SobelNetDesNet(LocalFeature):
             SobelNet, half-width DesNet, 1.3 GMACs); see docs/benchmarks.md for their speed and accuracy.
         sobelnet: a SobelNet to use instead of the packaged/random one.
         desnet: a DesNet to use instead of the packaged/random one.
-        **conf: other options of :data:`default_conf` (border, subpixel, laf_scale).
+        **conf: other options of :data:`default_conf` (border, subpixel, laf_scale, desnet_precision).
 
     Returns:
         ``forward(img)`` gives ``lafs (B, N, 2, 3)``, ``responses (B, N)`` and ``descs (B, N, D)``; slots that no
@@ -104,10 +120,11 @@ class SobelNetDesNet(LocalFeature):
             sobelnet = SobelNet(pretrained=pretrained, config=config)
         if desnet is None:
             desnet = DesNet(pretrained=pretrained, config=config)
+        precision = conf.pop("desnet_precision", default_conf["desnet_precision"])
         detector = SobelNetDetector(sobelnet, num_features=num_features, nms_size=nms_size,
                                     score_ratio=score_ratio, **conf)
-        super().__init__(detector, DesNetDescriptor(desnet))
-        self.conf = detector.conf
+        super().__init__(detector, DesNetDescriptor(desnet, precision))
+        self.conf = {**detector.conf, "desnet_precision": precision}
         self.pretrained = bool(pretrained)
 
     @property
@@ -169,7 +186,7 @@ class SobelNetDesNet(LocalFeature):
         """Keypoint slots and their descriptors ``(B, N, D)`` (zero where a slot is empty), in one pass."""
         img = self._gray(img)
         kp = self.detector.keypoints(img, mask)
-        descs = self.desnet.describe(img, kp.xy) * kp.mask[..., None].to(img.dtype)
+        descs = self.descriptor.describe(img, kp.xy) * kp.mask[..., None].to(img.dtype)
         return kp, descs
 
     @torch.inference_mode()

@@ -117,7 +117,9 @@ class SobelNet(PretrainedMixin, nn.Module):
         feats = None
         for i, level in enumerate(image_pyramid(image, self.conf["scales"])):
             block = self.levels[0 if self.conf["share_weights"] else i]
-            f = block(sobel_magnitude(level).contiguous(memory_format=self._memory_format))
+            # convolutions in self._memory_format (channels_last: faster oneDNN kernels); the upsampling and the sum
+            # in the default layout, where bilinear upsampling of a few channels is faster (docs/benchmarks.md)
+            f = block(sobel_magnitude(level).contiguous(memory_format=self._memory_format)).contiguous()
             if f.shape[-2:] != (h, w):
                 f = F.interpolate(f, size=(h, w), mode="bilinear", align_corners=False)
             if feats is None:

@@ -158,7 +158,7 @@ def _disk(n: int, **_) -> Callable:
     return fn
 
 
-def _sobelnet(config: str | None) -> Callable[..., Callable]:
+def _sobelnet(config: str | None, desnet_precision: str = "fp32") -> Callable[..., Callable]:
     """SobelNet + DesNet of a named configuration (None: the package default)."""
 
     def build(n: int, nms_size: int = 15, weights: str | None = None, precision: str = "fp32", **_) -> Callable:
@@ -166,7 +166,8 @@ def _sobelnet(config: str | None) -> Callable[..., Callable]:
 
         from ..cli import build_feature
 
-        feat = build_feature(weights, n, nms_size, "cpu", say=lambda *_: None, config=config)
+        feat = build_feature(weights, n, nms_size, "cpu", say=lambda *_: None, config=config,
+                             desnet_precision=desnet_precision)
         amp = {"fp32": None, "bf16": torch.bfloat16, "fp16": torch.float16}[precision]
 
         def fn(rgb):
@@ -179,12 +180,18 @@ def _sobelnet(config: str | None) -> Callable[..., Callable]:
     return build
 
 
-#: bench names of our own configurations (``sobelnet`` is the package default) -> config
-SOBELNET_METHODS: dict[str, str | None] = {"sobelnet": None, "sobelnet-paper": "paper", "sobelnet-fast": "fast"}
+#: bench names of our own configurations (``sobelnet`` is the package default) -> (config, DesNet precision)
+SOBELNET_METHODS: dict[str, tuple[str | None, str]] = {
+    "sobelnet": (None, "fp32"),
+    "sobelnet-paper": ("paper", "fp32"),
+    "sobelnet-fast": ("fast", "fp32"),
+    "sobelnet-paper-bf16": ("paper", "bf16"),  # DesNet under bf16 autocast, SobelNet in float32
+    "sobelnet-fast-bf16": ("fast", "bf16"),
+}
 
 
 METHODS: dict[str, Callable[..., Callable]] = {
-    **{name: _sobelnet(config) for name, config in SOBELNET_METHODS.items()},
+    **{name: _sobelnet(*spec) for name, spec in SOBELNET_METHODS.items()},
     "sift": _opencv("SIFT_create", binary=False),
     "orb": _opencv("ORB_create", binary=True),
     "kornia_sift": _kornia_sift,
@@ -193,7 +200,7 @@ METHODS: dict[str, Callable[..., Callable]] = {
     "aliked-n16": _aliked("aliked-n16"),
     "disk": _disk,
 }
-DEFAULT_METHODS = ["sobelnet", "sift", "orb", "xfeat", "aliked-t16", "aliked-n16", "disk"]
+DEFAULT_METHODS = ["sobelnet-fast", "sobelnet-paper", "sift", "orb", "xfeat", "aliked-t16", "aliked-n16", "disk"]
 
 
 def build_extractor(name: str, num_features: int, **kwargs) -> Extractor:

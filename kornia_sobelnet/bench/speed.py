@@ -111,12 +111,13 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
         sift_ms = None
         for name in methods:
             if name in SOBELNET_METHODS:
-                feat = build_feature(weights, num_features, nms_size, device, say=lambda *_: None,
-                                     config=SOBELNET_METHODS[name])
+                config, desnet_precision = SOBELNET_METHODS[name]
+                feat = build_feature(weights, num_features, nms_size, device, say=lambda *_: None, config=config,
+                                     desnet_precision=desnet_precision)
                 gray = rgb_to_grayscale(rgb)[None].to(device).repeat(batch, 1, 1, 1)
                 parts = {
                     "SobelNet": lambda: feat.sobelnet(gray),
-                    "DesNet": lambda: feat.desnet(gray),
+                    "DesNet": lambda: feat.descriptor.describe(gray, gray.new_zeros(batch, 1, 2)),
                     "extract": lambda: feat.detect_and_describe(gray),
                 }
                 for part, fn in parts.items():
