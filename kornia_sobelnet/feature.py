@@ -19,7 +19,7 @@ from .weights import config_weights_name, packaged_weights
 __all__ = ["DesNetDescriptor", "SobelNetDesNet", "default_conf", "CONFIGS", "DEFAULT_CONFIG"]
 
 #: Everything a user may set, at a glance: the detector options of :data:`detector_default_conf`, plus
-#: ``desnet_precision``: ``bf16`` runs DesNet under bf16 autocast (2.3x faster on CPUs with AMX, docs/benchmarks.md;
+#: ``desnet_precision``: ``bf16`` runs DesNet under bf16 autocast (2-4x faster on CPUs with AMX, docs/benchmarks.md;
 #: descriptors are returned in float32 either way).
 default_conf: dict[str, Any] = {**detector_default_conf, "desnet_precision": "fp32"}
 

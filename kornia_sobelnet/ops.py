@@ -35,7 +35,7 @@ def sobel_magnitude(image: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
     :math:`\sqrt{filter\_x^2(img) + filter\_y^2(img)}` with the unnormalised 3x3 Sobel kernels of eq. (1) and
     replicate padding: the same numbers as ``kornia.filters.spatial_gradient(image, "sobel", normalized=False)``
     (tested to 1e-6), computed as the separable [1, 2, 1] x [-1, 0, 1] filter on shifted views instead of a
-    convolution, which is 2-3x faster on CPU for a one-channel image (docs/benchmarks.md). ``eps`` keeps the
+    convolution, which is 1.7-2.8x faster on CPU for a one-channel image (docs/benchmarks.md). ``eps`` keeps the
     square root differentiable on flat regions.
 
     Args:
@@ -153,7 +153,7 @@ def strict_local_maxima(x: torch.Tensor, kernel_size: int) -> torch.Tensor:
 
 def _all_finite(x: torch.Tensor) -> bool:
     """``isfinite(x).all()`` in one reduction: a sum is finite unless an element is NaN/Inf (or it overflows, which
-    the exact check then rules out), 10x cheaper than the elementwise test on a 640x480 image."""
+    the exact check then rules out), ~40x cheaper than the elementwise test on a 640x480 image."""
     acc = torch.float64 if x.dtype == torch.float64 else torch.float32
     return bool(torch.isfinite(x.sum(dtype=acc))) or bool(torch.isfinite(x).all())
 
