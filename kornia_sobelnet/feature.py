@@ -84,7 +84,8 @@ class SobelNetDesNet(LocalFeature):
         nms_size: NMS window (paper: 15 for HPatches, 3 for FM-Bench / ETH).
         score_ratio: scores below ``score_ratio * max`` are dropped.
         config: named architecture, ``paper`` (the paper's networks, 6.7 GMACs at 640x480) or ``fast`` (3x3
-            SobelNet, half-width DesNet, 1.3 GMACs); see docs/benchmarks.md for their speed and accuracy.
+            SobelNet with two convs per level, half-width DesNet, 1.2 GMACs); see docs/benchmarks.md for their
+            speed and accuracy.
         sobelnet: a SobelNet to use instead of the packaged/random one.
         desnet: a DesNet to use instead of the packaged/random one.
         **conf: other options of :data:`default_conf` (border, subpixel, laf_scale, desnet_precision).

@@ -12,7 +12,8 @@ class TestNamedConfigs:
         assert set(sobelnet_configs) == set(desnet_configs) == {"paper", "fast"}
         paper, fast = SobelNet(config="paper"), SobelNet(config="fast")
         assert paper.conf == SobelNet().conf  # paper is the default architecture
-        assert (fast.conf["kernel_size"], fast.conf["channels"], fast.conf["padding"]) == (3, 4, "reflect")
+        assert (fast.conf["kernel_size"], fast.conf["channels"], fast.conf["num_layers"], fast.conf["padding"]) == (
+            3, 4, 2, "reflect")
         assert fast.macs() < 0.15 * paper.macs()
         assert SobelNet(config="fast", padding="zeros").head.padding_mode == "zeros"
         dp, df = DesNet(config="paper"), DesNet(config="fast")
