@@ -164,7 +164,8 @@ class SobelNetDetector(nn.Module):
             score = score.float()
         if mask is not None:
             if mask.shape[0] != image.shape[0] or mask.shape[-2:] != image.shape[-2:] or mask.dim() != 4:
-                raise ValueError(f"mask must have shape {(image.shape[0], 1, *image.shape[-2:])}, got {tuple(mask.shape)}")
+                raise ValueError(f"mask must have shape {(image.shape[0], 1, *image.shape[-2:])}, "
+                                 f"got {tuple(mask.shape)}")
             score = score * (mask[:, :1] > 0).to(score.dtype)
         return detect_with_conf(score, self.conf)
 

@@ -10,23 +10,32 @@ from kornia.color import rgb_to_grayscale
 from kornia.feature import LocalFeature, get_laf_center, laf_is_filled
 from torch import nn
 
-from .desnet import DesNet
+from .desnet import DesNet, desnet_configs
 from .detector import Keypoints, SobelNetDetector, detector_default_conf
 from .ops import ArrayLike, check_image, to_gray_tensor
-from .sobelnet import SobelNet
+from .sobelnet import SobelNet, sobelnet_configs
 from .weights import config_weights_name, packaged_weights
 
-__all__ = ["DesNetDescriptor", "SobelNetDesNet", "default_conf", "CONFIGS", "DEFAULT_CONFIG"]
+__all__ = ["DesNetDescriptor", "SobelNetDesNet", "default_conf", "CONFIGS", "DEFAULT_CONFIG", "AUTOCAST_DTYPES"]
 
 #: Everything a user may set, at a glance: the detector options of :data:`detector_default_conf`, plus
 #: ``desnet_precision``: ``bf16`` runs DesNet under bf16 autocast (2-4x faster on CPUs with AMX, docs/benchmarks.md;
 #: descriptors are returned in float32 either way).
 default_conf: dict[str, Any] = {**detector_default_conf, "desnet_precision": "fp32"}
 
-#: Named SobelNet + DesNet architectures (``sobelnet_configs`` / ``desnet_configs``), each with packaged weights.
-CONFIGS: tuple[str, ...] = ("paper", "fast")
+#: Named SobelNet + DesNet architectures: the names both ``sobelnet_configs`` and ``desnet_configs`` define.
+CONFIGS: tuple[str, ...] = tuple(c for c in sobelnet_configs if c in desnet_configs)
 #: The configuration ``SobelNetDesNet()`` builds; picked by the speed / accuracy trade-off in docs/benchmarks.md.
 DEFAULT_CONFIG: str = "fast"
+
+
+#: Autocast dtype of each precision name (``desnet_precision`` here, ``--precision`` of the benchmarks).
+AUTOCAST_DTYPES: dict[str, torch.dtype | None] = {"fp32": None, "bf16": torch.bfloat16, "fp16": torch.float16}
+
+
+def _check_config(config: str) -> None:
+    if config not in CONFIGS:
+        raise ValueError(f"unknown config {config!r}; known: {', '.join(CONFIGS)}")
 
 
 def single_image_features(kp: Keypoints, descs: torch.Tensor, img: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -52,14 +61,14 @@ class DesNetDescriptor(nn.Module):
 
     def __init__(self, desnet: DesNet | None = None, precision: str = "fp32") -> None:
         super().__init__()
-        if precision not in _AUTOCAST:
-            raise ValueError(f"desnet_precision must be one of {sorted(_AUTOCAST)}, got {precision!r}")
+        if precision not in AUTOCAST_DTYPES:
+            raise ValueError(f"desnet_precision must be one of {sorted(AUTOCAST_DTYPES)}, got {precision!r}")
         self.desnet = desnet if desnet is not None else DesNet()
         self.precision = precision
 
     def describe(self, img: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
         """Float32 descriptors (B, N, D) at pixel positions ``xy`` (B, N, 2), DesNet run in ``precision``."""
-        amp = _AUTOCAST[self.precision]
+        amp = AUTOCAST_DTYPES[self.precision]
         if amp is None:
             return self.desnet.describe(img, xy)
         with torch.autocast(device_type=img.device.type, dtype=amp):
@@ -69,8 +78,6 @@ class DesNetDescriptor(nn.Module):
         descs = self.describe(img, get_laf_center(lafs))
         return descs * laf_is_filled(lafs)[..., None].to(descs.dtype)
 
-
-_AUTOCAST: dict[str, torch.dtype | None] = {"fp32": None, "bf16": torch.bfloat16, "fp16": torch.float16}
 
 
 class SobelNetDesNet(LocalFeature):
@@ -115,8 +122,7 @@ class SobelNetDesNet(LocalFeature):
         config: str = DEFAULT_CONFIG,
         **conf: Any,
     ) -> None:
-        if config not in CONFIGS:
-            raise ValueError(f"unknown config {config!r}; known: {', '.join(CONFIGS)}")
+        _check_config(config)
         if sobelnet is None:
             sobelnet = SobelNet(pretrained=pretrained, config=config)
         if desnet is None:
@@ -156,8 +162,7 @@ class SobelNetDesNet(LocalFeature):
             desnet = desnet or (folder / "desnet.pth" if (folder / "desnet.pth").is_file() else None)
             if sobelnet is None and desnet is None:
                 raise FileNotFoundError(f"{path} holds neither sobelnet.pth nor desnet.pth")
-        if config not in CONFIGS:
-            raise ValueError(f"unknown config {config!r}; known: {', '.join(CONFIGS)}")
+        _check_config(config)
         sn = SobelNet.from_pretrained(sobelnet if sobelnet is not None else config_weights_name("sobelnet", config))
         dn = DesNet.from_pretrained(desnet if desnet is not None else config_weights_name("desnet", config))
         return cls(pretrained=False, sobelnet=sn, desnet=dn, **conf).eval()

@@ -27,8 +27,9 @@ sobelnet_default_conf: dict[str, Any] = {
 
 #: Named architectures (overrides of :data:`sobelnet_default_conf`): ``paper`` is Fig. 1 / Table IV; ``fast`` is the
 #: light configuration chosen by the speed / accuracy benchmark of docs/benchmarks.md (3x3 kernels, 4 channels, two
-#: convolutions per level: 0.11 instead of 1.89 GMACs at 640x480). Zero padding was tried for ``fast`` and dropped: training learns huge
-#: responses along the image border, and the per-image max normalisation then removes every inner keypoint.
+#: convolutions per level: 0.11 instead of 1.89 GMACs at 640x480). Zero padding was tried for ``fast`` and dropped:
+#: training learns huge responses along the image border, and the per-image max normalisation then removes every
+#: inner keypoint.
 sobelnet_configs: dict[str, dict[str, Any]] = {
     "paper": {},
     "fast": {"kernel_size": 3, "channels": 4, "num_layers": 2},

@@ -61,7 +61,8 @@ def save_weights(path: str | Path, state_dict: dict[str, torch.Tensor], config: 
 
 
 def config_weights_name(net: str, config: str) -> str:
-    """Packaged weights file of a named configuration: ``sobelnet`` / ``desnet`` for ``paper``, else ``<net>_<config>``."""
+    """Packaged weights name of a named configuration: ``sobelnet`` / ``desnet`` for ``paper``, else
+    ``<net>_<config>``."""
     return net if config == "paper" else f"{net}_{config}"
 
 

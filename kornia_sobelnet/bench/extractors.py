@@ -165,10 +165,11 @@ def _sobelnet(config: str | None, desnet_precision: str = "fp32") -> Callable[..
         import contextlib
 
         from ..cli import build_feature
+        from ..feature import AUTOCAST_DTYPES
 
         feat = build_feature(weights, n, nms_size, "cpu", say=lambda *_: None, config=config,
                              desnet_precision=desnet_precision)
-        amp = {"fp32": None, "bf16": torch.bfloat16, "fp16": torch.float16}[precision]
+        amp = AUTOCAST_DTYPES[precision]
 
         def fn(rgb):
             with torch.autocast("cpu", dtype=amp) if amp is not None else contextlib.nullcontext():

@@ -89,6 +89,7 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
     from kornia.color import rgb_to_grayscale
 
     from ..cli import build_feature
+    from ..feature import AUTOCAST_DTYPES
     from .extractors import SOBELNET_METHODS, PeerUnavailable, build_extractor
 
     torch.set_num_threads(threads)
@@ -98,7 +99,7 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
         cv2.setNumThreads(threads)
     skipped = skipped if skipped is not None else {}
     rows: list[SpeedRow] = []
-    amp = {"fp16": torch.float16, "bf16": torch.bfloat16}.get(precision)
+    amp = AUTOCAST_DTYPES[precision]
 
     def ctx():
         if amp is None:
