@@ -1,5 +1,6 @@
 """kornia-sobelnet: the SobelNet keypoint detector and DesNet dense descriptor as kornia modules.
 
+>>> import torch
 >>> from kornia_sobelnet import SobelNetDesNet
 >>> feat = SobelNetDesNet(pretrained=False, num_features=128).eval()
 >>> out = feat.extract(torch.rand(120, 160))

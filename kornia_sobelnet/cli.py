@@ -23,7 +23,7 @@ def sample_pair() -> tuple[Path, Path, Path]:
 
 
 def build_feature(weights: str | None, max_keypoints: int, nms_size: int, device: str, say=print,
-                  config: str | None = None, desnet_precision: str = "fp32"):
+                  config: str | None = None, desnet_precision: str = "auto"):
     """The extractor a command uses: ``--weights`` folder, else packaged weights of ``config`` (default:
     :data:`~kornia_sobelnet.feature.DEFAULT_CONFIG`), else random (and says so)."""
     from .feature import SobelNetDesNet
@@ -49,8 +49,9 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, choices=CONFIGS,
                    help=f"named architecture whose packaged weights to use (default: {DEFAULT_CONFIG})")
     p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
-    p.add_argument("--desnet-precision", default="fp32", choices=["fp32", "bf16"],
-                   help="bf16: DesNet under bf16 autocast (fast on CPUs with AMX)")
+    p.add_argument("--desnet-precision", default="auto", choices=["auto", "fp32", "bf16"],
+                   help="DesNet under bf16 autocast (fast on CPUs with AMX) or float32; auto: bf16 on a CPU with "
+                        "native bf16 (AMX / AVX512-BF16), else fp32")
     p.add_argument("--max-keypoints", type=int, default=2048, help="keypoints per image (top-k)")
     p.add_argument("--nms-size", type=int, default=5, help="NMS window in pixels, odd (paper: 15 HPatches, 3 ETH)")
 

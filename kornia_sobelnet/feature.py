@@ -2,6 +2,7 @@ r"""SobelNet + DesNet as a drop-in :class:`kornia.feature.LocalFeature`, plus a 
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Any
 
@@ -13,15 +14,21 @@ from torch import nn
 from .desnet import DesNet, desnet_configs
 from .detector import Keypoints, SobelNetDetector, detector_default_conf
 from .ops import ArrayLike, check_image, to_gray_tensor
+from .perf import warm_malloc
 from .sobelnet import SobelNet, sobelnet_configs
 from .weights import config_weights_name, packaged_weights
 
-__all__ = ["DesNetDescriptor", "SobelNetDesNet", "default_conf", "CONFIGS", "DEFAULT_CONFIG", "AUTOCAST_DTYPES"]
+__all__ = ["DesNetDescriptor", "SobelNetDesNet", "default_conf", "CONFIGS", "DEFAULT_CONFIG", "AUTOCAST_DTYPES",
+           "PRECISIONS", "resolve_precision", "native_cpu_bf16"]
 
 #: Everything a user may set, at a glance: the detector options of :data:`detector_default_conf`, plus
-#: ``desnet_precision``: ``bf16`` runs DesNet under bf16 autocast (2-4x faster on CPUs with AMX, docs/benchmarks.md;
-#: descriptors are returned in float32 either way).
-default_conf: dict[str, Any] = {**detector_default_conf, "desnet_precision": "fp32"}
+#: ``desnet_precision``: ``auto`` (default) runs DesNet under bf16 autocast on a CPU with native bf16 (AMX or
+#: AVX512-BF16: 2.4x faster DesNet, the same homography accuracy and pose AUC within the benchmark's noise,
+#: docs/benchmarks.md) and in float32 everywhere else; ``fp32`` / ``bf16`` force one (``fp32``: the same
+#: descriptors on every machine); descriptors are float32 either way; and
+#: ``warm_malloc``: raise glibc's dynamic mmap threshold once (:func:`kornia_sobelnet.perf.warm_malloc`) so feature
+#: maps are not page-faulted in again on every call.
+default_conf: dict[str, Any] = {**detector_default_conf, "desnet_precision": "auto", "warm_malloc": True}
 
 #: Named SobelNet + DesNet architectures: the names both ``sobelnet_configs`` and ``desnet_configs`` define.
 CONFIGS: tuple[str, ...] = tuple(c for c in sobelnet_configs if c in desnet_configs)
@@ -31,6 +38,24 @@ DEFAULT_CONFIG: str = "fast"
 
 #: Autocast dtype of each precision name (``desnet_precision`` here, ``--precision`` of the benchmarks).
 AUTOCAST_DTYPES: dict[str, torch.dtype | None] = {"fp32": None, "bf16": torch.bfloat16, "fp16": torch.float16}
+
+
+#: Values of ``desnet_precision``.
+PRECISIONS: tuple[str, ...] = ("auto", "fp32", "bf16", "fp16")
+
+
+@functools.cache
+def native_cpu_bf16() -> bool:
+    """True on a CPU that computes bf16 natively (AMX tiles or AVX512-BF16); elsewhere bf16 is emulated and slow."""
+    return any(getattr(torch.cpu, f, lambda: False)() for f in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"))
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """The precision ``desnet_precision`` means on ``device``: ``auto`` is ``bf16`` on a CPU with native bf16,
+    ``fp32`` on other CPUs and on GPUs (whose half-precision speed is not measured yet)."""
+    if precision != "auto":
+        return precision
+    return "bf16" if device.type == "cpu" and native_cpu_bf16() else "fp32"
 
 
 def _check_config(config: str) -> None:
@@ -61,14 +86,14 @@ class DesNetDescriptor(nn.Module):
 
     def __init__(self, desnet: DesNet | None = None, precision: str = "fp32") -> None:
         super().__init__()
-        if precision not in AUTOCAST_DTYPES:
-            raise ValueError(f"desnet_precision must be one of {sorted(AUTOCAST_DTYPES)}, got {precision!r}")
+        if precision not in PRECISIONS:
+            raise ValueError(f"desnet_precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
         self.desnet = desnet if desnet is not None else DesNet()
         self.precision = precision
 
     def describe(self, img: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
         """Float32 descriptors (B, N, D) at pixel positions ``xy`` (B, N, 2), DesNet run in ``precision``."""
-        amp = AUTOCAST_DTYPES[self.precision]
+        amp = AUTOCAST_DTYPES[resolve_precision(self.precision, img.device)]
         if amp is None:
             return self.desnet.describe(img, xy)
         with torch.autocast(device_type=img.device.type, dtype=amp):
@@ -95,7 +120,8 @@ class SobelNetDesNet(LocalFeature):
             speed and accuracy.
         sobelnet: a SobelNet to use instead of the packaged/random one.
         desnet: a DesNet to use instead of the packaged/random one.
-        **conf: other options of :data:`default_conf` (border, subpixel, laf_scale, desnet_precision).
+        **conf: other options of :data:`default_conf` (border, subpixel, laf_scale, desnet_precision,
+            warm_malloc).
 
     Returns:
         ``forward(img)`` gives ``lafs (B, N, 2, 3)``, ``responses (B, N)`` and ``descs (B, N, D)``; slots that no
@@ -128,10 +154,13 @@ class SobelNetDesNet(LocalFeature):
         if desnet is None:
             desnet = DesNet(pretrained=pretrained, config=config)
         precision = conf.pop("desnet_precision", default_conf["desnet_precision"])
+        warm = bool(conf.pop("warm_malloc", default_conf["warm_malloc"]))
         detector = SobelNetDetector(sobelnet, num_features=num_features, nms_size=nms_size,
                                     score_ratio=score_ratio, **conf)
         super().__init__(detector, DesNetDescriptor(desnet, precision))
-        self.conf = {**detector.conf, "desnet_precision": precision}
+        self.conf = {**detector.conf, "desnet_precision": precision, "warm_malloc": warm}
+        if warm:
+            warm_malloc()
         self.pretrained = bool(pretrained)
 
     @property

@@ -12,7 +12,6 @@ from typing import Sequence, Union
 import numpy as np
 import torch
 import torch.nn.functional as F
-from kornia.filters import filter2d
 from kornia.geometry.conversions import normalize_pixel_coordinates
 
 __all__ = [
@@ -23,6 +22,8 @@ __all__ = [
     "sample_descriptors",
     "strict_local_maxima",
     "min_image_size",
+    "row_strips",
+    "graph_capture",
 ]
 
 #: Smallest side SobelNet / DesNet accept: the 1/2 pyramid level and the stride-8 descriptor map need >= 2 cells.
@@ -49,7 +50,7 @@ def sobel_magnitude(image: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
     Example:
         >>> img = torch.zeros(1, 1, 8, 8); img[..., 4:] = 1.0
         >>> sobel_magnitude(img)[0, 0, 4, 3:5]
-        tensor([4.0000, 4.0000])
+        tensor([4., 4.])
     """
     p = F.pad(image, (1, 1, 1, 1), mode="replicate")
     dx = p[..., :, 2:] - p[..., :, :-2]  # [-1, 0, 1] along x, then [1, 2, 1] along y
@@ -59,11 +60,15 @@ def sobel_magnitude(image: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
     return torch.sqrt(gx * gx + gy * gy + eps)
 
 
-def _pyramid_kernel(dtype: torch.dtype, device: torch.device) -> torch.Tensor:
-    """The 5x5 binomial kernel ([1, 4, 6, 4, 1] / 16, outer product) that :func:`kornia.geometry.transform.pyrdown`
-    blurs with."""
-    k = torch.tensor([1.0, 4.0, 6.0, 4.0, 1.0], dtype=dtype, device=device) / 16.0
-    return (k[:, None] * k[None, :])[None]
+def _binomial_blur5(image: torch.Tensor) -> torch.Tensor:
+    """The 5x5 binomial blur ([1, 4, 6, 4, 1] / 16, outer product, reflect border) that
+    :func:`kornia.geometry.transform.pyrdown` applies, as two 1-D passes on shifted views. A convolution of a
+    one-channel image is slow on CPU: oneDNN pads the channel to a block of 16, which at 1280x960 is a 78 MB
+    buffer page-faulted in on every call (27 ms, against 2.9 ms here; 0.58 against 1.73 ms at 640x480)."""
+    p = F.pad(image, (2, 2, 2, 2), mode="reflect")
+    x = p[..., :, :-4] + p[..., :, 4:] + 4.0 * (p[..., :, 1:-3] + p[..., :, 3:-1]) + 6.0 * p[..., :, 2:-2]
+    y = x[..., :-4, :] + x[..., 4:, :] + 4.0 * (x[..., 1:-3, :] + x[..., 3:-1, :]) + 6.0 * x[..., 2:-2, :]
+    return y.mul_(1.0 / 256.0)
 
 
 def _pyrdown_size(side, factor: float):
@@ -77,9 +82,9 @@ def image_pyramid(image: torch.Tensor, scales: Sequence[float]) -> list[torch.Te
     r"""Gaussian-blurred, downscaled copies of ``image`` (Sec. III.A: "before downscaling ... a Gaussian filter").
 
     Each level equals :func:`kornia.geometry.transform.pyrdown` of the full-resolution image with
-    ``factor = 1 / scale`` (a 5x5 binomial blur, then a bilinear resize; tested to be identical). pyrdown blurs
-    with the same kernel whatever the factor, so the blur is computed once (kornia's
-    :func:`~kornia.filters.filter2d`) and resized to every level. A scale of 1 returns the image itself.
+    ``factor = 1 / scale`` (a 5x5 binomial blur, then a bilinear resize; tested to float rounding). pyrdown blurs
+    with the same kernel whatever the factor, so the blur is computed once (separably) and resized to every level.
+    A scale of 1 returns the image itself.
 
     Args:
         image: images to downscale.
@@ -96,10 +101,22 @@ def image_pyramid(image: torch.Tensor, scales: Sequence[float]) -> list[torch.Te
             levels.append(image)
             continue
         if blurred is None:
-            blurred = filter2d(image, _pyramid_kernel(image.dtype, image.device), border_type="reflect")
+            blurred = _binomial_blur5(image)
         size = [_pyrdown_size(h, 1.0 / s), _pyrdown_size(w, 1.0 / s)]
         levels.append(F.interpolate(blurred, size=size, mode="bilinear", align_corners=False))
     return levels
+
+
+def row_strips(height: int, width: int, max_pixels: int) -> list[tuple[int, int]]:
+    """Balanced row ranges ``[a, b)`` that cover ``0..height``, each of at most ``max_pixels`` pixels (one row at
+    least).
+
+    Example:
+        >>> row_strips(10, 4, 16)
+        [(0, 3), (3, 6), (6, 10)]
+    """
+    n = math.ceil(height / max(1, max_pixels // max(1, width)))
+    return [(i * height // n, (i + 1) * height // n) for i in range(n)]
 
 
 def _running_max(x: torch.Tensor, n: int, dim: int) -> torch.Tensor:
@@ -149,6 +166,13 @@ def strict_local_maxima(x: torch.Tensor, kernel_size: int) -> torch.Tensor:
     neighbours = torch.maximum(torch.maximum(above, below), torch.maximum(left, right))
     mask[..., r : h - r, r : w - r] = x[..., r : h - r, r : w - r] > neighbours
     return mask
+
+
+def graph_capture() -> bool:
+    """True while torch.jit / torch.compile / torch.export / ONNX record a graph: the models then take their one
+    shape-independent path (no row strips, no fused eager-only kernels)."""
+    return (torch.jit.is_tracing() or torch.jit.is_scripting() or torch.compiler.is_compiling()
+            or torch.onnx.is_in_onnx_export())
 
 
 def _all_finite(x: torch.Tensor) -> bool:

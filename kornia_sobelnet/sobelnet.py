@@ -9,7 +9,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .ops import check_image, image_pyramid, sobel_magnitude
+from .ops import check_image, graph_capture, image_pyramid, row_strips, sobel_magnitude
 from .weights import PretrainedMixin, config_weights_name, resolve_config
 
 __all__ = ["SobelNet", "sobelnet_default_conf", "sobelnet_configs"]
@@ -23,6 +23,8 @@ sobelnet_default_conf: dict[str, Any] = {
     "share_weights": False,  # one conv stack per level, as the colours of Fig. 1 suggest
     "activation": "softplus",  # non-negative score: softplus | sigmoid
     "padding": "reflect",  # conv padding: reflect (flat image -> flat map) | zeros (border artefacts, see below)
+    "tile_pixels": 1 << 19,  # larger images: full-resolution level + head in row strips of at most this many pixels
+    # (same result to float rounding, linear time in the pixel count: see logits_unchecked); 0 = never
 }
 
 #: Named architectures (overrides of :data:`sobelnet_default_conf`): ``paper`` is Fig. 1 / Table IV; ``fast`` is the
@@ -58,7 +60,8 @@ class SobelNet(PretrainedMixin, nn.Module):
     The image is blurred and downscaled to the pyramid's scales (1, 1/sqrt(2), 1/2); each level's Sobel
     magnitude (eq. 1) goes through three 8-channel convolutions; the feature maps are upsampled bilinearly to the
     input size, summed, and a final convolution + softplus gives a non-negative score map. With the default 5x5
-    kernels this costs 1.889 GMACs at 640x480, the figure of Table IV (:meth:`macs`).
+    kernels this costs 1.889 GMACs at 640x480, the figure of Table IV (:meth:`macs`). Images of more than
+    ``tile_pixels`` pixels run the full-resolution level and the final convolution in row strips (same output).
 
     Args:
         pretrained: load the packaged trained weights of ``config`` (raises if the package has none).
@@ -114,22 +117,53 @@ class SobelNet(PretrainedMixin, nn.Module):
         return torch.sigmoid(logits) if self.conf["activation"] == "sigmoid" else F.softplus(logits)
 
     def logits_unchecked(self, image: torch.Tensor) -> torch.Tensor:
+        """The score map before the activation. The coarse levels are computed whole, upsampled and summed; the
+        full-resolution level and the head follow, in row strips of about ``tile_pixels`` pixels when the image is
+        larger (:meth:`_strip_logits`)."""
         h, w = image.shape[-2:]
-        feats = None
+        coarse, full = None, []
         for i, level in enumerate(image_pyramid(image, self.conf["scales"])):
-            block = self.levels[0 if self.conf["share_weights"] else i]
-            # convolutions in self._memory_format (channels_last: faster oneDNN kernels); the upsampling and the sum
-            # in the default layout, where bilinear upsampling of a few channels is faster (docs/benchmarks.md)
-            f = block(sobel_magnitude(level).contiguous(memory_format=self._memory_format)).contiguous()
-            if f.shape[-2:] != (h, w):
-                f = F.interpolate(f, size=(h, w), mode="bilinear", align_corners=False)
-            if feats is None:
-                feats = f
-            elif feats.requires_grad or f.requires_grad:
-                feats = feats + f  # autograd: ReLU's backward needs its output untouched
-            else:
-                feats += f  # inference: no new full-resolution map
-        return self.head(feats)
+            if level.shape[-2:] == (h, w):
+                full.append((i, level))
+            else:  # bilinear upsampling of a few channels is faster in the default layout (docs/benchmarks.md)
+                f = self._features(i, level).contiguous()
+                coarse = _accumulate(coarse, F.interpolate(f, size=(h, w), mode="bilinear", align_corners=False))
+        if coarse is not None:  # the layout of the full-resolution features and of the head's convolution
+            coarse = coarse.contiguous(memory_format=self._memory_format)
+        tile = int(self.conf["tile_pixels"])
+        if 0 < tile < h * w and not graph_capture():
+            return self._strip_logits(full, coarse, h, w, tile)
+        feats = None
+        for i, level in full:
+            feats = _accumulate(feats, self._features(i, level))
+        return self.head(_accumulate(feats, coarse) if coarse is not None else feats)
+
+    def _features(self, i: int, level: torch.Tensor) -> torch.Tensor:
+        """The conv stack of level ``i`` on the Sobel magnitude of ``level``, in ``self._memory_format``
+        (channels_last: faster oneDNN kernels)."""
+        block = self.levels[0 if self.conf["share_weights"] else i]
+        return block(sobel_magnitude(level).contiguous(memory_format=self._memory_format))
+
+    def _strip_logits(self, full: list, coarse: torch.Tensor | None, h: int, w: int, tile: int) -> torch.Tensor:
+        """The full-resolution level and the head for row strips of ~``tile`` pixels, concatenated: the same
+        numbers as the whole image (to float rounding, tested), but the multi-channel full-resolution maps are
+        strip-sized, so they stay in cache and below glibc's mmap threshold. Whole, a 1280x960 image cost 7x a
+        640x480 one instead of 4x (page faults and cache misses, docs/benchmarks.md). A strip reads ``halo`` extra
+        image rows (the receptive field of the Sobel filter and the level's convolutions) around the head's ``r``
+        extra feature rows; padding at a strip's inner edges only reaches those extra rows, which are cropped."""
+        r = self.conf["kernel_size"] // 2
+        halo = 1 + self.conf["num_layers"] * r
+        out = []
+        for a, e in row_strips(h, w, tile):
+            fa, fe = max(0, a - r), min(h, e + r)  # feature rows the head needs
+            la, le = max(0, fa - halo), min(h, fe + halo)  # image rows those need
+            feats = None
+            for i, level in full:
+                feats = _accumulate(feats, self._features(i, level[..., la:le, :])[..., fa - la : fe - la, :])
+            if coarse is not None:
+                feats = _accumulate(feats, coarse[..., fa:fe, :])
+            out.append(self.head(feats)[..., a - fa : e - fa, :])
+        return torch.cat(out, dim=-2)
 
     def macs(self, height: int = 480, width: int = 640) -> int:
         """Multiply-accumulates of the convolutions for one ``height x width`` image (Table IV counts these)."""
@@ -139,6 +173,16 @@ class SobelNet(PretrainedMixin, nn.Module):
             hl, wl = (height, width) if math.isclose(s, 1.0) else (int(height * s), int(width * s))
             total += sum(_conv_macs(m, hl * wl) for m in block if isinstance(m, nn.Conv2d))
         return total + _conv_macs(self.head, height * width)
+
+
+def _accumulate(total: torch.Tensor | None, f: torch.Tensor) -> torch.Tensor:
+    """``total + f``; in place at inference (no new full-size map), a new tensor under autograd (ReLU's backward
+    needs its output untouched)."""
+    if total is None:
+        return f
+    if total.requires_grad or f.requires_grad:
+        return total + f
+    return total.add_(f)
 
 
 def _conv_macs(conv: nn.Conv2d, out_pixels: int) -> int:

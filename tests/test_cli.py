@@ -64,6 +64,21 @@ def test_config_option_picks_the_architecture(tmp_path, capsys, config):
         main(["extract", str(p0), "--out", str(tmp_path), "--config", "tiny"])
 
 
+def test_desnet_precision_option(tmp_path):
+    from kornia_sobelnet.feature import resolve_precision
+
+    p0, _, _ = sample_pair()
+    out = {}
+    for p in ("fp32", "bf16", "auto"):
+        assert main(["extract", str(p0), "--out", str(tmp_path / p), "--max-keypoints", "50",
+                     "--desnet-precision", p]) == 0
+        out[p] = np.load(tmp_path / p / "graffiti_1.npz")
+    assert np.array_equal(out["fp32"]["keypoints"], out["bf16"]["keypoints"])  # DesNet only
+    assert not np.array_equal(out["fp32"]["descriptors"], out["bf16"]["descriptors"])
+    picked = resolve_precision("auto", torch.device("cpu"))
+    assert np.array_equal(out["auto"]["descriptors"], out[picked]["descriptors"])
+
+
 def test_missing_and_corrupt_files(tmp_path, capsys):
     assert main(["match", str(tmp_path / "nope.png"), str(tmp_path / "nope2.png")]) == 2
     assert "not found" in capsys.readouterr().err

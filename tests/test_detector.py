@@ -94,3 +94,29 @@ class TestSobelNetDetector:
         lafs, resp = SobelNetDetector(num_features=50).eval()(torch.full((2, 1, 48, 48), 0.5))
         assert lafs.shape == (2, 50, 2, 3)
         assert int((resp > 0).sum()) == 0 and bool((lafs == 0).all())
+
+
+def _topk_over_all_pixels(score, k, nms_size, score_ratio, border):
+    """The selection before survivors-only ranking: where(keep, norm, 0).topk over every pixel."""
+    from kornia.geometry.subpix import nms2d
+
+    from kornia_sobelnet.detector import normalize_scores
+
+    norm = normalize_scores(score)
+    keep = (norm >= score_ratio) & nms2d(norm, (nms_size, nms_size), mask_only=True)
+    keep[..., :border, :] = keep[..., -border:, :] = keep[..., :, :border] = keep[..., :, -border:] = False
+    vals, idx = torch.where(keep, norm, torch.zeros(())).flatten(1).topk(k, dim=1)
+    return vals, idx
+
+
+@pytest.mark.parametrize("k", [1, 50, 5000])  # fewer, and more slots than survivors
+def test_survivor_ranking_equals_topk_over_all_pixels(k):
+    torch.manual_seed(1)
+    score = torch.rand(3, 1, 60, 70) ** 4  # distinct values: no ties to order
+    kp = detect_keypoints(score, num_features=k, nms_size=5, score_ratio=0.01, border=4, subpixel=False)
+    vals, idx = _topk_over_all_pixels(score, min(k, 60 * 70), 5, 0.01, 4)
+    n = int((vals > 0).sum(1).max())
+    assert 0 < n < 60 * 70 and kp.mask.sum(1).tolist() == (vals > 0).sum(1).tolist()
+    torch.testing.assert_close(kp.scores[:, :n], vals[:, :n])
+    xy = torch.stack([idx % 70, idx // 70], -1).float() * (vals > 0)[..., None]
+    torch.testing.assert_close(kp.xy[:, :n], xy[:, :n])

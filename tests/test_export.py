@@ -14,7 +14,8 @@ def test_onnx_matches_pytorch(tmp_path, graffiti, config):
     torch.manual_seed(0)
     # integer peaks: with random weights the maps are nearly flat and the sub-pixel parabola amplifies the 1e-6
     # differences between the runtimes (score maps agree to ~1e-6, asserted below)
-    feat = SobelNetDesNet(pretrained=False, config=config, num_features=500, nms_size=5, subpixel=False).eval()
+    feat = SobelNetDesNet(pretrained=False, config=config, num_features=500, nms_size=5, subpixel=False,
+                          desnet_precision="fp32").eval()  # the ONNX graphs are float32
     export_onnx(feat, tmp_path)
     ort_feat = OnnxSobelNetDesNet(tmp_path, num_features=500, nms_size=5, subpixel=False)
     for img in (graffiti[0][..., :240, :320], graffiti[1][..., 13:300, 7:450]):  # two sizes: dynamic H, W

@@ -113,3 +113,31 @@ def test_compile_networks_same_output():
     comp.compile_networks(backend="aot_eager")
     for a, b in zip(comp(img), expected):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+
+
+def test_desnet_precision_auto(monkeypatch):
+    """``auto`` is bf16 on a CPU with native bf16, fp32 elsewhere (and on GPUs); descriptors are float32 either way."""
+    from kornia_sobelnet import feature
+
+    assert feature.resolve_precision("fp32", torch.device("cpu")) == "fp32"
+    assert feature.resolve_precision("auto", torch.device("cuda")) == "fp32"
+    ref = SobelNetDesNet(pretrained=False, num_features=64, nms_size=5).eval()
+    assert ref.conf["desnet_precision"] == "auto"
+    img = torch.rand(1, 1, 96, 128)
+    xy = torch.rand(1, 20, 2) * 90
+    with torch.inference_mode():
+        out = {}
+        ref.descriptor.precision = "auto"
+        for native in (True, False):
+            monkeypatch.setattr(feature, "native_cpu_bf16", lambda native=native: native)
+            assert feature.resolve_precision("auto", torch.device("cpu")) == ("bf16" if native else "fp32")
+            out[native] = ref.descriptor.describe(img, xy)
+        for p in ("bf16", "fp32"):
+            ref.descriptor.precision = p
+            out[p] = ref.descriptor.describe(img, xy)
+    assert out[True].dtype == out[False].dtype == torch.float32
+    torch.testing.assert_close(out[True], out["bf16"], atol=0, rtol=0)
+    torch.testing.assert_close(out[False], out["fp32"], atol=0, rtol=0)
+    assert not torch.equal(out["bf16"], out["fp32"])
+    with pytest.raises(ValueError, match="desnet_precision must be one of auto"):
+        SobelNetDesNet(pretrained=False, desnet_precision="int8")

@@ -148,3 +148,73 @@ def test_channels_last_is_the_same_computation():
         assert next(ref_net.parameters()).is_contiguous()
         with torch.no_grad():
             torch.testing.assert_close(out, ref_net(x), atol=1e-5, rtol=1e-4)
+
+
+class TestRowStrips:
+    """Large images run SobelNet's full-resolution level and head in row strips (``tile_pixels``): same output."""
+
+    @pytest.mark.parametrize("config, conf", [("fast", {}), ("paper", {}), ("fast", {"share_weights": True}),
+                                              ("fast", {"padding": "zeros"}), ("fast", {"scales": (0.5, 1.0)})])
+    @pytest.mark.parametrize("shape", [(2, 1, 97, 131), (1, 1, 240, 320)])
+    def test_strips_equal_the_whole_image(self, config, conf, shape):
+        torch.manual_seed(0)
+        whole = SobelNet(config=config, tile_pixels=0, **conf).eval()
+        x = torch.rand(shape)
+        with torch.inference_mode():
+            ref = whole(x)
+            for tile in (2000, 9000, shape[-1] * shape[-2] - 1):  # many thin strips ... two strips
+                net = SobelNet(config=config, tile_pixels=tile, **conf).eval()
+                net.load_state_dict(whole.state_dict())
+                torch.testing.assert_close(net(x), ref, atol=1e-6 * float(ref.abs().max()), rtol=1e-5)
+
+    def test_strips_are_used_and_differentiable(self, monkeypatch):
+        net = SobelNet(config="fast", tile_pixels=500)
+        calls = []
+        orig = SobelNet._strip_logits
+        monkeypatch.setattr(SobelNet, "_strip_logits", lambda self, *a: calls.append(a[-1]) or orig(self, *a))
+        x = torch.rand(1, 1, 40, 48, requires_grad=True)
+        net(x).sum().backward()
+        whole = SobelNet(config="fast", tile_pixels=0)
+        whole.load_state_dict(net.state_dict())
+        x2 = x.detach().clone().requires_grad_(True)
+        whole(x2).sum().backward()
+        assert calls == [500]
+        torch.testing.assert_close(x.grad, x2.grad, atol=1e-5, rtol=1e-4)
+        assert net.levels[0][0].weight.grad is not None
+
+    def test_graph_capture_uses_the_whole_image(self, monkeypatch):
+        """torch.compile / torch.export / ONNX trace one shape-independent graph: no strip loop in it."""
+        net = SobelNet(config="fast", tile_pixels=500).eval()
+        monkeypatch.setattr(SobelNet, "_strip_logits", lambda *a: pytest.fail("strips while tracing"))
+        monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+        assert net(torch.rand(1, 1, 40, 48)).shape == (1, 1, 40, 48)
+
+    def test_row_strips_cover_the_rows(self):
+        from kornia_sobelnet.ops import row_strips
+
+        for h, w, tile in [(960, 1280, 1 << 18), (17, 16, 1), (480, 640, 10**9), (100, 7, 50)]:
+            strips = row_strips(h, w, tile)
+            assert strips[0][0] == 0 and strips[-1][1] == h
+            assert all(a < e and e == a2 for (a, e), (a2, _) in zip(strips, strips[1:]))
+            rows = max(e - a for a, e in strips)
+            assert rows * w <= max(tile, w) or len(strips) == h  # no strip above the budget (one row at least)
+            assert min(e - a for a, e in strips) >= rows / 2  # balanced: no sliver at the end
+
+
+def test_fused_desnet_is_the_same_computation():
+    """At CPU float32 inference DesNet fuses each ReLU into its convolution; training, autocast and export do not."""
+    from kornia_sobelnet import desnet as desnet_module
+
+    torch.manual_seed(0)
+    for config in ("fast", "paper"):
+        net = DesNet(config=config).eval()
+        x = torch.rand(2, 1, 72, 88)
+        with torch.inference_mode():
+            assert desnet_module._can_fuse(x.contiguous(memory_format=torch.channels_last), net.net)
+            fused = net(x)
+        eager = torch.nn.functional.normalize(net.net(x.contiguous(memory_format=torch.channels_last)), dim=1)
+        torch.testing.assert_close(fused, eager, atol=1e-6, rtol=1e-5)
+        assert not desnet_module._can_fuse(x, net.net)  # grad enabled, parameters require grad
+        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
+            assert not desnet_module._can_fuse(x, net.net)
+            assert net(x).dtype == torch.bfloat16  # autocast still reaches the convolutions

@@ -52,7 +52,7 @@ class TestImagePyramid:
         for s, lv in zip(scales[1:], levels[1:]):
             ref = pyrdown(img, border_type="reflect", align_corners=False, factor=1.0 / s)
             assert lv.shape == ref.shape
-            torch.testing.assert_close(lv, ref, atol=0, rtol=0)
+            torch.testing.assert_close(lv, ref, atol=1e-6, rtol=0)  # the separable blur rounds differently
 
 
 class TestStrictLocalMaxima:

@@ -20,9 +20,11 @@ def config(request):
     return request.param
 
 
-@pytest.fixture(scope="module")
-def feat(config):
-    return SobelNetDesNet(pretrained=True, config=config, num_features=2048, nms_size=5).eval()
+@pytest.fixture(scope="module", params=["fp32", "bf16"])
+def feat(config, request):
+    """Both DesNet precisions, whatever this CPU's ``auto`` picks (bf16 is emulated, slower, without AMX)."""
+    return SobelNetDesNet(pretrained=True, config=config, num_features=2048, nms_size=5,
+                          desnet_precision=request.param).eval()
 
 
 def test_packaged_weights_load_without_download(config, monkeypatch):
@@ -61,8 +63,10 @@ def test_shipped_graffiti_pair(feat, graffiti):
     assert float(corner_error(fit.model, h, img0.shape[-1], img0.shape[-2])) < 10.0
 
 
-def test_speed_optimisations_keep_the_output():
-    """The optimised ops (shared pyramid blur, separable Sobel, channels_last) give what the first release gave.
+@pytest.mark.parametrize("tile_pixels", [None, 1 << 17])  # the 640x512 image whole, and in three row strips
+def test_speed_optimisations_keep_the_output(tile_pixels):
+    """The optimised float32 path (one separable pyramid blur, separable Sobel, channels_last, row strips, fused
+    conv + ReLU in DesNet, survivors-only top-k) gives what the first release gave.
 
     ``tests/data/reference_paper_graffiti1.npz`` was written by the code before those changes (commit 8ff3499) with
     the same packaged weights: 512 keypoints of graffiti_1.jpg, their scores and descriptors (float16).
@@ -73,7 +77,9 @@ def test_speed_optimisations_keep_the_output():
     from kornia_sobelnet.io import read_image
 
     ref = np.load(Path(__file__).parent / "data" / "reference_paper_graffiti1.npz")
-    feat = SobelNetDesNet(pretrained=True, config="paper", num_features=512).eval()
+    feat = SobelNetDesNet(pretrained=True, config="paper", num_features=512, desnet_precision="fp32").eval()
+    if tile_pixels is not None:
+        feat.sobelnet.conf["tile_pixels"] = tile_pixels
     rgb = read_image(sample_pair()[0])
     out = feat.extract(rgb.permute(1, 2, 0).numpy())
     with torch.inference_mode():

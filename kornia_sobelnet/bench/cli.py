@@ -123,16 +123,23 @@ def cmd_speed(args) -> None:
     from .speed import run_speed
 
     sizes = [tuple(int(v) for v in s.lower().split("x"))[::-1] for s in args.sizes.split(",")]
-    tuned = False
-    if args.tune_malloc:
-        from ..perf import tune_malloc
+    from ..perf import tune_malloc, warm_malloc
 
-        tuned = tune_malloc()
+    # SobelNetDesNet() warms glibc's malloc when it is built; warm it before any method so that the peers measured
+    # before it run in the same process state
+    tuned = tune_malloc() if args.tune_malloc else False
+    warmed = False if tuned else warm_malloc()
     skipped: dict[str, str] = {}
     rows = run_speed(_methods(args.methods), sizes, args.max_keypoints, args.threads, args.warmup, args.repeats,
-                     args.batch, args.device, args.precision, args.weights, args.nms_size, skipped)
-    print(_header(args, "speed") + f" | device {args.device}, {args.precision}, batch {args.batch}, malloc "
-          + ("tuned (kornia_sobelnet.perf.tune_malloc)" if tuned else "glibc default"))
+                     args.batch, args.device, args.precision, args.weights, args.nms_size, skipped, args.schedule)
+    from ..feature import DEFAULT_CONFIG, resolve_precision
+
+    auto = resolve_precision("auto", torch.device(args.device))
+    print(_header(args, "speed") + f" | device {args.device}, {args.precision}, batch {args.batch}, "
+          f"{args.schedule} schedule ({args.repeats} rounds), "
+          f"'sobelnet' = {DEFAULT_CONFIG}, DesNet auto = {auto} here, malloc "
+          + ("tuned (kornia_sobelnet.perf.tune_malloc)" if tuned else
+             "glibc default, warmed (kornia_sobelnet.perf.warm_malloc)" if warmed else "glibc default"))
     print(markdown_table(["method", "part", "size", "batch", "median ms", "ms/image", "x SIFT", "GMACs",
                           "peak RSS MB"],
                          [[r.method, r.part, r.size, r.batch, r.median_ms, r.ms_per_image,
@@ -189,7 +196,10 @@ def add_bench_parser(sub) -> None:
 
     p = bench.add_parser("speed", help="median time per image, MACs, peak memory")
     common(p, 2048, 15)
-    p.set_defaults(methods="sobelnet-paper,sobelnet-fast,sift,orb,xfeat")
+    p.set_defaults(methods="sobelnet,sobelnet-fast,sobelnet-paper,sift,orb,xfeat")
+    p.add_argument("--schedule", default="interleaved", choices=["interleaved", "blocked"],
+                   help="interleaved: every (method, part, size) once per round, so ratios see one machine state; "
+                        "blocked: each one --repeats times in a row")
     p.add_argument("--tune-malloc", action="store_true",
                    help="keep freed memory in the process (kornia_sobelnet.perf.tune_malloc; helps every method)")
     p.add_argument("--sizes", default="640x480,1280x960", help="WxH list")

@@ -158,7 +158,7 @@ def _disk(n: int, **_) -> Callable:
     return fn
 
 
-def _sobelnet(config: str | None, desnet_precision: str = "fp32") -> Callable[..., Callable]:
+def _sobelnet(config: str | None, desnet_precision: str = "auto") -> Callable[..., Callable]:
     """SobelNet + DesNet of a named configuration (None: the package default)."""
 
     def build(n: int, nms_size: int = 15, weights: str | None = None, precision: str = "fp32", **_) -> Callable:
@@ -183,7 +183,7 @@ def _sobelnet(config: str | None, desnet_precision: str = "fp32") -> Callable[..
 
 #: bench names of our own configurations (``sobelnet`` is the package default) -> (config, DesNet precision)
 SOBELNET_METHODS: dict[str, tuple[str | None, str]] = {
-    "sobelnet": (None, "fp32"),
+    "sobelnet": (None, "auto"),  # DesNet in bf16 where the CPU has native bf16, else float32
     "sobelnet-paper": ("paper", "fp32"),
     "sobelnet-fast": ("fast", "fp32"),
     "sobelnet-paper-bf16": ("paper", "bf16"),  # DesNet under bf16 autocast, SobelNet in float32
@@ -201,7 +201,7 @@ METHODS: dict[str, Callable[..., Callable]] = {
     "aliked-n16": _aliked("aliked-n16"),
     "disk": _disk,
 }
-DEFAULT_METHODS = ["sobelnet-fast", "sobelnet-paper", "sift", "orb", "xfeat", "aliked-t16", "aliked-n16", "disk"]
+DEFAULT_METHODS = ["sobelnet", "sobelnet-fast", "sobelnet-paper", "sift", "orb", "xfeat", "aliked-t16", "aliked-n16", "disk"]
 
 
 def build_extractor(name: str, num_features: int, **kwargs) -> Extractor:

@@ -17,7 +17,7 @@ from typing import Callable
 import torch
 import torch.nn.functional as F
 
-__all__ = ["SpeedRow", "time_fn", "peak_rss_mb", "run_speed"]
+__all__ = ["SpeedRow", "time_fn", "time_once", "peak_rss_mb", "run_speed"]
 
 
 @dataclass
@@ -51,26 +51,33 @@ def peak_rss_mb() -> float | None:
     return None
 
 
+def time_once(fn: Callable[[], object], device: str = "cpu") -> float:
+    """Wall time (ms) of one ``fn()``: ``time.perf_counter`` on the CPU, CUDA events after synchronisation on a GPU."""
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+        s, e = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
+        s.record()
+        fn()
+        e.record()
+        torch.cuda.synchronize()
+        return s.elapsed_time(e)
+    t0 = time.perf_counter()
+    fn()
+    return 1000 * (time.perf_counter() - t0)
+
+
 def time_fn(fn: Callable[[], object], warmup: int, repeats: int, device: str = "cpu") -> float:
     """Median wall time (ms) of ``fn()`` over ``repeats`` calls after ``warmup`` calls."""
     for _ in range(warmup):
         fn()
-    times = []
-    if device.startswith("cuda"):
-        torch.cuda.synchronize()
-        for _ in range(repeats):
-            s, e = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
-            s.record()
-            fn()
-            e.record()
-            torch.cuda.synchronize()
-            times.append(s.elapsed_time(e))
-    else:
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            fn()
-            times.append(1000 * (time.perf_counter() - t0))
-    return statistics.median(times)
+    return statistics.median(time_once(fn, device) for _ in range(repeats))
+
+
+@dataclass
+class _Job:
+    row: SpeedRow
+    fn: Callable[[], object]
+    times: list[float]
 
 
 def _test_image(h: int, w: int) -> torch.Tensor:
@@ -83,70 +90,97 @@ def _test_image(h: int, w: int) -> torch.Tensor:
 
 def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: int = 2048, threads: int = 2,
               warmup: int = 3, repeats: int = 10, batch: int = 1, device: str = "cpu", precision: str = "fp32",
-              weights: str | None = None, nms_size: int = 15, skipped: dict | None = None) -> list[SpeedRow]:
+              weights: str | None = None, nms_size: int = 15, skipped: dict | None = None,
+              schedule: str = "interleaved") -> list[SpeedRow]:
     """Rows of (method, part, size) timings. Methods other than ours (``sobelnet*``) are timed on the whole
-    extraction only."""
+    extraction only.
+
+    ``schedule="interleaved"`` (default) times every (method, part, size) once per round, ``repeats`` rounds, so
+    that all of them see the same machine: a ratio (to SIFT, 1280x960 to 640x480) is not moved by the machine
+    getting slower or faster between two blocks of calls (on the 2-core VM of docs/benchmarks.md, the same code
+    gave 1280x960 / 640x480 ratios 4.08-4.59 measured block after block). ``"blocked"`` times each one
+    ``repeats`` times in a row (caches stay warm with one method's data: faster absolute times). Warm-up calls
+    (and the peak RSS) are per job in both schedules."""
     from kornia.color import rgb_to_grayscale
 
     from ..cli import build_feature
     from ..feature import AUTOCAST_DTYPES
     from .extractors import SOBELNET_METHODS, PeerUnavailable, build_extractor
 
+    if schedule not in ("interleaved", "blocked"):
+        raise ValueError(f"schedule must be 'interleaved' or 'blocked', got {schedule!r}")
     torch.set_num_threads(threads)
     with contextlib.suppress(ImportError):
         import cv2
 
         cv2.setNumThreads(threads)
     skipped = skipped if skipped is not None else {}
-    rows: list[SpeedRow] = []
     amp = AUTOCAST_DTYPES[precision]
 
-    def ctx():
-        if amp is None:
-            return contextlib.nullcontext()
-        return torch.autocast(device_type="cuda" if device.startswith("cuda") else "cpu", dtype=amp)
+    def in_ctx(fn: Callable[[], object], inference: bool) -> Callable[[], object]:
+        def run():
+            with torch.inference_mode() if inference else contextlib.nullcontext(), \
+                    torch.autocast(device_type="cuda" if device.startswith("cuda") else "cpu", dtype=amp) \
+                    if amp is not None else contextlib.nullcontext():
+                return fn()
 
+        return run
+
+    built: dict[str, object] = {}  # one model per method, shared by the sizes
+    jobs: list[_Job] = []
     for h, w in sizes:
         size = f"{w}x{h}"
         rgb = _test_image(h, w)
-        sift_ms = None
         for name in methods:
             if name in SOBELNET_METHODS:
                 config, desnet_precision = SOBELNET_METHODS[name]
-                feat = build_feature(weights, num_features, nms_size, device, say=lambda *_: None, config=config,
-                                     desnet_precision=desnet_precision)
+                if name not in built:
+                    built[name] = build_feature(weights, num_features, nms_size, device, say=lambda *_: None,
+                                                config=config, desnet_precision=desnet_precision)
+                feat = built[name]
                 gray = rgb_to_grayscale(rgb)[None].to(device).repeat(batch, 1, 1, 1)
+                macs = {"SobelNet": feat.sobelnet.macs(h, w), "DesNet": feat.desnet.macs(h, w)}
                 parts = {
-                    "SobelNet": lambda: feat.sobelnet(gray),
-                    "DesNet": lambda: feat.descriptor.describe(gray, gray.new_zeros(batch, 1, 2)),
-                    "extract": lambda: feat.detect_and_describe(gray),
+                    "SobelNet": lambda feat=feat, gray=gray: feat.sobelnet(gray),
+                    "DesNet": lambda feat=feat, gray=gray: feat.descriptor.describe(gray, gray.new_zeros(batch, 1, 2)),
+                    "extract": lambda feat=feat, gray=gray: feat.detect_and_describe(gray),
                 }
                 for part, fn in parts.items():
-                    _reset_peak_rss()
-                    with torch.inference_mode(), ctx():
-                        ms = time_fn(fn, warmup, repeats, device)
-                    macs = {"SobelNet": feat.sobelnet.macs(h, w), "DesNet": feat.desnet.macs(h, w)}
                     g = macs.get(part, macs["SobelNet"] + macs["DesNet"]) / 1e9
-                    rows.append(SpeedRow(name, part, size, batch, ms, ms / batch, gmacs=g,
-                                         peak_mb=peak_rss_mb() if device == "cpu" else None))
+                    jobs.append(_Job(SpeedRow(name, part, size, batch, 0.0, 0.0, gmacs=g), in_ctx(fn, True), []))
                 continue
             if device != "cpu" and name in ("sift", "orb"):
                 skipped[name] = f"OpenCV runs on the CPU only (asked for {device})"
                 continue
-            try:
-                ex = build_extractor(name, num_features)
-            except PeerUnavailable as e:
-                skipped[name] = str(e)
-                continue
+            if name not in built:
+                try:
+                    built[name] = build_extractor(name, num_features)
+                except PeerUnavailable as e:
+                    skipped[name] = str(e)
+                    continue
             img = rgb.to(device) if name not in ("sift", "orb") else rgb
-            _reset_peak_rss()
-            with ctx():
-                ms = time_fn(lambda: ex(img), warmup, repeats, device)
-            rows.append(SpeedRow(name, "extract", size, 1, ms, ms, peak_mb=peak_rss_mb() if device == "cpu" else None))
-            if name == "sift":
-                sift_ms = ms
-        if sift_ms:
-            for r in rows:
-                if r.size == size:
-                    r.ratio_to_sift = r.ms_per_image / sift_ms
+            jobs.append(_Job(SpeedRow(name, "extract", size, 1, 0.0, 0.0),
+                             in_ctx(lambda ex=built[name], img=img: ex(img), False), []))
+    for job in jobs:  # warm-up, and the peak memory of each job on its own
+        _reset_peak_rss()
+        for _ in range(warmup):
+            job.fn()
+        job.row.peak_mb = peak_rss_mb() if device == "cpu" else None
+    if schedule == "interleaved":
+        for _ in range(repeats):
+            for job in jobs:
+                job.times.append(time_once(job.fn, device))
+    else:
+        for job in jobs:
+            job.times = [time_once(job.fn, device) for _ in range(repeats)]
+    rows = []
+    for job in jobs:
+        job.row.median_ms = statistics.median(job.times)
+        job.row.ms_per_image = job.row.median_ms / job.row.batch
+        rows.append(job.row)
+    for size in {r.size for r in rows}:
+        sift = [r.ms_per_image for r in rows if r.size == size and r.method == "sift"]
+        for r in rows:
+            if sift and r.size == size:
+                r.ratio_to_sift = r.ms_per_image / sift[0]
     return rows
