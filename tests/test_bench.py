@@ -193,3 +193,28 @@ def test_warm_malloc_once_and_opt_out(monkeypatch):
     monkeypatch.setattr("kornia_sobelnet.feature.warm_malloc", lambda: calls.append(1))
     assert SobelNetDesNet(pretrained=False, warm_malloc=False).conf["warm_malloc"] is False and calls == []
     assert SobelNetDesNet(pretrained=False).conf["warm_malloc"] is True and calls == [1]
+
+
+def test_cuda_timing_uses_cuda_events(monkeypatch):
+    """The CUDA branch of the speed benchmark times with CUDA events after synchronising (no GPU here: faked)."""
+    from kornia_sobelnet.bench import speed
+
+    calls = []
+
+    class FakeEvent:
+        def __init__(self, enable_timing=False):
+            assert enable_timing
+            self.t = None
+
+        def record(self):
+            calls.append("record")
+            self.t = len(calls)
+
+        def elapsed_time(self, other):
+            return 2.5 * (other.t - self.t)
+
+    monkeypatch.setattr(torch.cuda, "Event", FakeEvent)
+    monkeypatch.setattr(torch.cuda, "synchronize", lambda: calls.append("sync"))
+    ms = speed.time_once(lambda: calls.append("fn"), device="cuda")
+    assert calls == ["sync", "record", "fn", "record", "sync"] and ms == 5.0
+    assert speed.time_fn(lambda: None, warmup=1, repeats=3, device="cpu") >= 0.0
