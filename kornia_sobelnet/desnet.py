@@ -95,8 +95,9 @@ class DesNet(PretrainedMixin, nn.Module):
 
     def _fused_conv_relu(self, x: torch.Tensor) -> torch.Tensor:
         """``self.net(x)`` with each ReLU done inside its convolution (oneDNN post-op, the kernel torch.compile
-        emits on CPU): the same numbers (tested) without a separate pass over every feature map, 8.6 -> 7.6 ms
-        for the fast DesNet at 640x480 on 2 threads (docs/benchmarks.md). Inference on CPU in float32 only."""
+        emits on CPU): the same numbers (tested) without a separate pass over every feature map; the fast DesNet
+        8.2 -> 8.0 ms at 640x480 and 36.8 -> 34.5 ms at 1280x960 on 2 threads (docs/benchmarks.md). Inference on
+        CPU in float32 only."""
         layers = list(self.net)
         for i, conv in enumerate(layers):
             if isinstance(conv, nn.Conv2d):

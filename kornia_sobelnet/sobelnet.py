@@ -147,8 +147,9 @@ class SobelNet(PretrainedMixin, nn.Module):
     def _strip_logits(self, full: list, coarse: torch.Tensor | None, h: int, w: int, tile: int) -> torch.Tensor:
         """The full-resolution level and the head for row strips of ~``tile`` pixels, concatenated: the same
         numbers as the whole image (to float rounding, tested), but the multi-channel full-resolution maps are
-        strip-sized, so they stay in cache and below glibc's mmap threshold. Whole, a 1280x960 image cost 7x a
-        640x480 one instead of 4x (page faults and cache misses, docs/benchmarks.md). A strip reads ``halo`` extra
+        strip-sized, so they stay in cache and below glibc's mmap threshold: the fast SobelNet at 1280x960 costs
+        3.8x its 640x480 time in strips, 4.5x whole and 7.6x before this and the separable blur (page faults and
+        cache misses, docs/benchmarks.md). A strip reads ``halo`` extra
         image rows (the receptive field of the Sobel filter and the level's convolutions) around the head's ``r``
         extra feature rows; padding at a strip's inner edges only reaches those extra rows, which are cropped."""
         r = self.conf["kernel_size"] // 2
