@@ -104,7 +104,6 @@ class DesNetDescriptor(nn.Module):
         return descs * laf_is_filled(lafs)[..., None].to(descs.dtype)
 
 
-
 class SobelNetDesNet(LocalFeature):
     r"""SobelNet keypoints with DesNet descriptors, usable wherever kornia takes a ``LocalFeature``.
 

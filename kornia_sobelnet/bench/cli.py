@@ -120,11 +120,11 @@ def cmd_multiview(args) -> None:
 def cmd_speed(args) -> None:
     from dataclasses import asdict
 
+    from ..feature import DEFAULT_CONFIG, resolve_precision
+    from ..perf import tune_malloc, warm_malloc
     from .speed import run_speed
 
     sizes = [tuple(int(v) for v in s.lower().split("x"))[::-1] for s in args.sizes.split(",")]
-    from ..perf import tune_malloc, warm_malloc
-
     # SobelNetDesNet() warms glibc's malloc when it is built; warm it before any method so that the peers measured
     # before it run in the same process state
     tuned = tune_malloc() if args.tune_malloc else False
@@ -132,8 +132,6 @@ def cmd_speed(args) -> None:
     skipped: dict[str, str] = {}
     rows = run_speed(_methods(args.methods), sizes, args.max_keypoints, args.threads, args.warmup, args.repeats,
                      args.batch, args.device, args.precision, args.weights, args.nms_size, skipped, args.schedule)
-    from ..feature import DEFAULT_CONFIG, resolve_precision
-
     auto = resolve_precision("auto", torch.device(args.device))
     print(_header(args, "speed") + f" | device {args.device}, {args.precision}, batch {args.batch}, "
           f"{args.schedule} schedule ({args.repeats} rounds), "

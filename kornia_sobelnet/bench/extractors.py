@@ -201,7 +201,8 @@ METHODS: dict[str, Callable[..., Callable]] = {
     "aliked-n16": _aliked("aliked-n16"),
     "disk": _disk,
 }
-DEFAULT_METHODS = ["sobelnet", "sobelnet-fast", "sobelnet-paper", "sift", "orb", "xfeat", "aliked-t16", "aliked-n16", "disk"]
+DEFAULT_METHODS = ["sobelnet", "sobelnet-fast", "sobelnet-paper", "sift", "orb", "xfeat", "aliked-t16", "aliked-n16",
+                   "disk"]
 
 
 def build_extractor(name: str, num_features: int, **kwargs) -> Extractor:
