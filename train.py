@@ -3,16 +3,35 @@
 Only composes the Hydra config and instantiates what it names; see conf/ and docs/training.md.
 """
 
-import hydra
-import pytorch_lightning as pl
-from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf
+import sys
 
+try:
+    import hydra
+    import pytorch_lightning as pl
+    from hydra.errors import InstantiationException
+    from hydra.utils import instantiate
+    from omegaconf import DictConfig, OmegaConf
+except ImportError as e:  # the base install has neither: say which extra brings them
+    sys.exit(f"error: python train.py needs the [train] extra ({e.name} is missing): pip install -e '.[train]'")
+
+from kornia_sobelnet.errors import DataError, InvalidCheckpointError, InvalidWeightsError
 from kornia_sobelnet.training.utils import resolve_ckpt_path
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> None:
+    ours = (DataError, InvalidCheckpointError, InvalidWeightsError, FileNotFoundError)
+    try:
+        run(cfg)
+    except ours as e:  # a bad setting or file: one line, exit 2
+        sys.exit(f"error: {e}")
+    except InstantiationException as e:  # raised while building an object of the config
+        if isinstance(e.__cause__, ours):
+            sys.exit(f"error: {e.__cause__}")
+        raise
+
+
+def run(cfg: DictConfig) -> None:
     pl.seed_everything(cfg.seed, workers=True)
     datamodule = instantiate(cfg.data)
     model = instantiate(cfg.model)

@@ -3,45 +3,24 @@ r"""The ``kornia-sobelnet`` command: ``demo``, ``match``, ``extract``, ``export`
 from __future__ import annotations
 
 import argparse
-import importlib.resources
+import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from .factory import build_feature, sample_pair
 from .feature import CONFIGS, DEFAULT_CONFIG
 
-__all__ = ["main", "build_feature", "sample_pair"]
+__all__ = ["main", "BAD_INPUT", "check_output_file"]
 
-
-def sample_pair() -> tuple[Path, Path, Path]:
-    """The shipped demo pair (HPatches v_graffiti 1 and 3 at 640x512) and its ground-truth homography file."""
-    root = Path(str(importlib.resources.files("kornia_sobelnet").joinpath("assets")))
-    return root / "graffiti_1.jpg", root / "graffiti_3.jpg", root / "graffiti_H_1_3.txt"
-
-
-def build_feature(weights: str | None, max_keypoints: int, nms_size: int, device: str, say=print,
-                  config: str | None = None, desnet_precision: str = "auto"):
-    """The extractor a command uses: ``--weights`` folder, else packaged weights of ``config`` (default:
-    :data:`~kornia_sobelnet.feature.DEFAULT_CONFIG`), else random (and says so)."""
-    from .feature import SobelNetDesNet
-
-    config = config or DEFAULT_CONFIG
-    kw = dict(num_features=max_keypoints, nms_size=nms_size, config=config, desnet_precision=desnet_precision)
-    if weights:
-        feat = SobelNetDesNet.from_pretrained(weights, **kw)
-        say(f"Using weights from {weights}")
-    elif SobelNetDesNet.has_packaged_weights(config):
-        feat = SobelNetDesNet(pretrained=True, **kw)
-        say(f"Using the packaged trained SobelNet + DesNet weights ({config} configuration)")
-    else:
-        torch.manual_seed(0)
-        feat = SobelNetDesNet(pretrained=False, **kw)
-        say("WARNING: no trained weights are packaged: using RANDOMLY INITIALISED SobelNet + DesNet "
-            "(train them with `python train.py stage=detector` then `stage=descriptor`, or pass --weights DIR)")
-    return feat.to(device).eval()
+#: Exit codes: 0 success; 2 usage or bad input (these exceptions, and argparse's own errors), before work is
+#: wasted where it can be checked first; 1 a runtime failure (or some inputs of ``extract`` failed); 130 Ctrl-C.
+BAD_INPUT = (ValueError, TypeError, FileNotFoundError, FileExistsError, IsADirectoryError, NotADirectoryError,
+             PermissionError, ImportError)
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
@@ -56,11 +35,42 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--nms-size", type=int, default=5, help="NMS window in pixels, odd (paper: 15 HPatches, 3 ETH)")
 
 
+#: where ``demo`` and ``plot-log`` write by default (ignored by git)
+DEFAULT_OUT_DIR = Path("outputs")
+PICTURE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+def check_output_file(path: str | Path, suffixes: tuple[str, ...] = PICTURE_SUFFIXES) -> Path:
+    """Fail before any work when ``--out`` cannot be written: a folder, an unsupported or missing extension, a
+    parent that is a file or not writable."""
+    p = Path(path)
+    if p.is_dir() or str(path).endswith(("/", os.sep)):
+        raise ValueError(f"--out {path} is a folder: give a file name, e.g. {p / ('matches' + suffixes[0])}")
+    if p.suffix.lower() not in suffixes:
+        raise ValueError(f"--out {path}: {'no extension' if not p.suffix else repr(p.suffix)} is not a supported "
+                         f"picture type; use {' or '.join(suffixes)}")
+    parent = p.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"--out {path}: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"--out {path}: {parent} is not writable")
+    return p
+
+
 def cmd_match(args: argparse.Namespace, feat=None) -> dict:
     from .io import read_image, write_rgb
     from .matching import fit_geometry, match_descriptors
     from .viz import draw_matches
 
+    if args.out:
+        check_output_file(args.out)
+    for p in (args.image0, args.image1):
+        if Path(p).is_dir():
+            raise IsADirectoryError(f"{p} is a folder, not an image file")
+        if not Path(p).is_file():
+            raise FileNotFoundError(f"image file not found: {p}")
     if feat is None:
         feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,
                          desnet_precision=args.desnet_precision)
@@ -103,6 +113,7 @@ def cmd_match(args: argparse.Namespace, feat=None) -> dict:
 
 
 def cmd_demo(args: argparse.Namespace) -> dict:
+    check_output_file(args.out)
     feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,
                          desnet_precision=args.desnet_precision)  # first line: which weights
     im0, im1, h = sample_pair()
@@ -111,33 +122,90 @@ def cmd_demo(args: argparse.Namespace) -> dict:
     return cmd_match(args, feat)
 
 
-def cmd_extract(args: argparse.Namespace) -> None:
+def _extract_jobs(args_paths: list[str], out: Path) -> tuple[list[tuple[Path, Path]], list[str]]:
+    """(image, output .npz) pairs whose outputs mirror the inputs' relative paths: ``DIR/a/1.jpg`` given as ``DIR``
+    goes to ``OUT/DIR/a/1.npz``, a file argument to ``OUT/<name>.npz``; a name that would still collide gets
+    ``_2``, ``_3``... Also the arguments that do not exist."""
+    from .io import IMAGE_SUFFIXES
+
+    jobs, missing, taken = [], [], set()
+
+    def add(src: Path, rel: Path) -> None:
+        dst = out / rel.with_suffix(".npz")
+        k = 2
+        while dst in taken:
+            dst = out / rel.with_name(f"{rel.stem}_{k}.npz")
+            k += 1
+        taken.add(dst)
+        jobs.append((src, dst))
+
+    for arg in args_paths:
+        p = Path(arg)
+        if p.is_dir():
+            base = Path(p.resolve().name or "root")
+            for q in sorted(q for q in p.rglob("*") if q.is_file() and q.suffix.lower() in IMAGE_SUFFIXES):
+                add(q, base / q.relative_to(p))
+        elif p.is_file():
+            add(p, Path(p.name))
+        else:
+            missing.append(arg)
+    return jobs, missing
+
+
+def _save_npz_atomic(path: Path, **arrays: np.ndarray) -> None:
+    """Write ``path`` through a temporary file in the same folder and a rename: never a half-written .npz."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def cmd_extract(args: argparse.Namespace) -> int:
+    import json
+
     from tqdm import tqdm
 
-    from .io import IMAGE_SUFFIXES, read_image
+    from .io import read_image
 
-    paths: list[Path] = []
-    for p in map(Path, args.paths):
-        if p.is_dir():
-            paths += sorted(q for q in p.rglob("*") if q.suffix.lower() in IMAGE_SUFFIXES)
-        elif p.is_file():
-            paths.append(p)
-        else:
-            raise SystemExit(f"error: {p} does not exist")
-    if not paths:
-        raise SystemExit("error: no images found")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file: give a folder")
+    jobs, missing = _extract_jobs(args.paths, out)
+    if missing and args.fail_fast:
+        raise FileNotFoundError(f"{missing[0]} does not exist")
+    if not jobs:
+        raise FileNotFoundError("no images found" + (f" ({', '.join(missing)} do not exist)" if missing else ""))
     feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,
                          desnet_precision=args.desnet_precision)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    names: set[str] = set()
-    for p in tqdm(paths, desc="extract", unit="img", disable=len(paths) < 2):
-        name = p.stem if p.stem not in names else f"{p.parent.name}_{p.stem}"
-        names.add(name)
-        f = feat.extract(read_image(p).permute(1, 2, 0).numpy())
-        np.savez(out / f"{name}.npz", keypoints=f["keypoints"].cpu().numpy(), scores=f["scores"].cpu().numpy(),
-                 descriptors=f["descriptors"].cpu().numpy(), image_size=f["image_size"].numpy())
-    print(f"wrote {len(paths)} .npz files to {out}")
+    failures = [(m, "does not exist") for m in missing]
+    index = {}
+    for src, dst in tqdm(jobs, desc="extract", unit="img", disable=len(jobs) < 2):
+        try:
+            f = feat.extract(read_image(src).permute(1, 2, 0).numpy())
+        except (ValueError, TypeError, OSError) as e:
+            if args.fail_fast:
+                raise
+            failures.append((str(src), str(e)))
+            continue
+        _save_npz_atomic(dst, keypoints=f["keypoints"].cpu().numpy(), scores=f["scores"].cpu().numpy(),
+                         descriptors=f["descriptors"].cpu().numpy(), image_size=f["image_size"].numpy())
+        index[str(src)] = str(dst.relative_to(out))
+    if index:
+        index_path = out / "index.json"
+        old = json.loads(index_path.read_text()) if index_path.is_file() else {}
+        index_path.write_text(json.dumps({**old, **index}, indent=1))
+    print(f"wrote {len(index)} .npz files to {out} (index: {out / 'index.json'})")
+    if failures:
+        print(f"{len(failures)} input(s) failed:", file=sys.stderr)
+        for src, why in failures:
+            print(f"  {src}: {why}", file=sys.stderr)
+        return 1
+    return 0
 
 
 def cmd_export(args: argparse.Namespace) -> None:
@@ -155,7 +223,8 @@ def main(argv: list[str] | None = None) -> int:
 
     p = sub.add_parser("demo", help="match the shipped sample pair and write a picture of the matches")
     _add_common(p)
-    p.add_argument("--out", default="matches.png", help="picture of the matches (default: matches.png)")
+    p.add_argument("--out", default=str(DEFAULT_OUT_DIR / "demo_matches.png"),
+                   help=f"picture of the matches (default: {DEFAULT_OUT_DIR / 'demo_matches.png'})")
     p.add_argument("--ratio", type=float, default=0.95, help="smnn ratio threshold")
     p.add_argument("--inlier-th", type=float, default=3.0, help="RANSAC inlier threshold in px")
     p.set_defaults(func=cmd_demo)
@@ -172,7 +241,10 @@ def main(argv: list[str] | None = None) -> int:
 
     p = sub.add_parser("extract", help="write one .npz (keypoints, scores, descriptors, image_size) per image")
     p.add_argument("paths", nargs="+", help="images or folders (searched recursively)")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, help="output folder: outputs mirror the inputs' relative paths, "
+                                                 "index.json maps each image to its .npz")
+    p.add_argument("--fail-fast", action="store_true", help="stop at the first unreadable image (default: go on, "
+                                                            "list the failures at the end, exit 1)")
     _add_common(p)
     p.set_defaults(func=cmd_extract)
 
@@ -190,13 +262,21 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError:  # pragma: no cover - bench is part of the package; keep the core CLI usable regardless
         pass
 
-    args = parser.parse_args(argv)
+    args = parser.parse_args(argv)  # usage errors exit 2 (argparse)
     try:
-        args.func(args)
-    except (ValueError, TypeError, FileNotFoundError) as e:
+        rc = args.func(args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except BAD_INPUT as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    return 0
+    except Exception as e:  # a runtime failure: one line (KORNIA_SOBELNET_DEBUG=1 shows the traceback)
+        if os.environ.get("KORNIA_SOBELNET_DEBUG"):
+            raise
+        print(f"error: {type(e).__name__}: {e}", file=sys.stderr)
+        return 1
+    return rc if isinstance(rc, int) else 0
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -19,6 +19,7 @@ __all__ = ["DesNet", "desnet_default_conf", "desnet_configs"]
 #: 640x480 and sees a 75x75 px receptive field.
 desnet_default_conf: dict[str, Any] = {
     "layers": ((32, 3, 2), (32, 3, 1), (64, 3, 2), (64, 3, 1), (128, 3, 2), (128, 3, 1), (128, 5, 1)),
+    "tile_pixels": 1 << 22,  # describe(): larger images run in row strips of about this many pixels (same output)
 }
 
 #: Named architectures: ``paper`` (Fig. 2, Table IV, 4.82 GMACs) and ``fast`` (half the channels in every stage and a
@@ -108,8 +109,43 @@ class DesNet(PretrainedMixin, nn.Module):
         return x
 
     def describe(self, image: torch.Tensor, keypoints: torch.Tensor) -> torch.Tensor:
-        """Descriptors (B, N, D) at pixel ``keypoints`` (B, N, 2) of ``image`` (B, 1, H, W)."""
-        return sample_descriptors(self(image), keypoints, self.stride)
+        """Descriptors (B, N, D) at pixel ``keypoints`` (B, N, 2) of ``image`` (B, 1, H, W).
+
+        Images above ``tile_pixels`` pixels run in row strips (:meth:`_describe_in_strips`): the same descriptors
+        without the whole dense map in memory (a 100 MP image needs a 1.6 GB first feature map otherwise)."""
+        check_image(image)
+        h, w = image.shape[-2:]
+        if h * w <= int(self.conf.get("tile_pixels", 1 << 22)) or graph_capture():
+            return sample_descriptors(self.forward_unchecked(image), keypoints, self.stride)
+        return self._describe_in_strips(image, keypoints)
+
+    def strip_halo(self) -> int:
+        """Map rows computed beyond a strip's own rows on each side: half the receptive field, plus one row for
+        the bilinear sampling of a keypoint at the strip's edge."""
+        return -(-(self.receptive_field() // 2) // self.stride) + 1
+
+    def _describe_in_strips(self, image: torch.Tensor, keypoints: torch.Tensor) -> torch.Tensor:
+        r"""Row strips whose first input row is a multiple of the stride (so every strip's map is a slice of the
+        whole map) with :meth:`strip_halo` extra map rows on each side; each keypoint is sampled in the strip whose
+        own rows hold its map row. Equal to the whole-image path (tested)."""
+        s = self.stride
+        h, w = image.shape[-2:]
+        hf = -(-h // s)
+        rows = max(4, int(self.conf.get("tile_pixels", 1 << 22)) // (w * s * s))  # own map rows per strip
+        halo = self.strip_halo()
+        cell = (keypoints[..., 1] / s).clamp(0, hf - 1).floor()
+        out = keypoints.new_zeros(*keypoints.shape[:-1], self.dim)
+        for c0 in range(0, hf, rows):
+            c1 = min(hf, c0 + rows)
+            own = (cell >= c0) & (cell < c1)
+            if not bool(own.any()):
+                continue
+            m0, m1 = max(0, c0 - halo), min(hf, c1 + halo)
+            strip = self.forward_unchecked(image[..., m0 * s : min(h, m1 * s), :])
+            shifted = torch.stack([keypoints[..., 0], keypoints[..., 1] - m0 * s], dim=-1)
+            d = sample_descriptors(strip, shifted, s)
+            out = torch.where(own[..., None], d.to(out.dtype), out)
+        return out
 
     def receptive_field(self) -> int:
         rf, jump = 1, 1

@@ -102,7 +102,7 @@ def detect_keypoints(
         - score: :math:`(B, 1, H, W)`
         - Output: ``xy`` :math:`(B, N, 2)`, ``scores`` :math:`(B, N)`, ``mask`` :math:`(B, N)`
     """
-    check_image(score, "score map")
+    check_image(score, "score map", value_range=None)
     if nms_size < 1 or nms_size % 2 == 0:
         raise ValueError(f"nms_size must be a positive odd number, got {nms_size}")
     if num_features < 1:

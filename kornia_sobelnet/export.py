@@ -15,6 +15,7 @@ import torch
 from torch import nn
 
 from .detector import detect_with_conf, detector_default_conf
+from .errors import require_extra
 from .feature import SobelNetDesNet, single_image_features
 from .ops import ArrayLike, check_image, sample_descriptors, to_gray_tensor
 
@@ -32,10 +33,8 @@ class _Unchecked(nn.Module):
 
 def export_onnx(feat: SobelNetDesNet, out_dir: str | Path, opset: int = 18) -> tuple[Path, Path]:
     """Write ``sobelnet.onnx`` (image -> score map) and ``desnet.onnx`` (image -> dense descriptors)."""
-    try:
-        import onnxscript  # noqa: F401
-    except ImportError as e:
-        raise ImportError("ONNX export needs: pip install 'kornia-sobelnet[onnx]'") from e
+    for module in ("onnx", "onnxscript"):
+        require_extra(module, "onnx", "ONNX export")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     example = torch.rand(1, 1, 96, 128)

@@ -2,6 +2,7 @@ r"""SobelNet + DesNet as a drop-in :class:`kornia.feature.LocalFeature`, plus a 
 
 from __future__ import annotations
 
+import contextlib
 import functools
 from pathlib import Path
 from typing import Any
@@ -14,7 +15,7 @@ from torch import nn
 from .desnet import DesNet, desnet_configs
 from .detector import Keypoints, SobelNetDetector, detector_default_conf
 from .ops import ArrayLike, check_image, to_gray_tensor
-from .perf import warm_malloc
+from .perf import ThreadPolicy, warm_malloc
 from .sobelnet import SobelNet, sobelnet_configs
 from .weights import config_weights_name, packaged_weights
 
@@ -27,8 +28,12 @@ __all__ = ["DesNetDescriptor", "SobelNetDesNet", "default_conf", "CONFIGS", "DEF
 #: docs/benchmarks.md) and in float32 everywhere else; ``fp32`` / ``bf16`` force one (``fp32``: the same
 #: descriptors on every machine); descriptors are float32 either way; and
 #: ``warm_malloc``: raise glibc's dynamic mmap threshold once (:func:`kornia_sobelnet.perf.warm_malloc`) so feature
-#: maps are not page-faulted in again on every call.
-default_conf: dict[str, Any] = {**detector_default_conf, "desnet_precision": "auto", "warm_malloc": True}
+#: maps are not page-faulted in again on every call; and
+#: ``threads``: ``"auto"`` picks the CPU thread count of each call by measurement (:class:`~kornia_sobelnet.perf.
+#: ThreadPolicy`: all of ``torch.get_num_threads()`` on an idle machine, fewer when other processes load it), ``None``
+#: leaves torch's setting alone.
+default_conf: dict[str, Any] = {**detector_default_conf, "desnet_precision": "auto", "warm_malloc": True,
+                                "threads": "auto"}
 
 #: Named SobelNet + DesNet architectures: the names both ``sobelnet_configs`` and ``desnet_configs`` define.
 CONFIGS: tuple[str, ...] = tuple(c for c in sobelnet_configs if c in desnet_configs)
@@ -154,10 +159,14 @@ class SobelNetDesNet(LocalFeature):
             desnet = DesNet(pretrained=pretrained, config=config)
         precision = conf.pop("desnet_precision", default_conf["desnet_precision"])
         warm = bool(conf.pop("warm_malloc", default_conf["warm_malloc"]))
+        threads = conf.pop("threads", default_conf["threads"])
+        if threads not in ("auto", None):
+            raise ValueError(f"threads must be 'auto' or None, got {threads!r}")
+        self._thread_policy = ThreadPolicy() if threads == "auto" else None
         detector = SobelNetDetector(sobelnet, num_features=num_features, nms_size=nms_size,
                                     score_ratio=score_ratio, **conf)
         super().__init__(detector, DesNetDescriptor(desnet, precision))
-        self.conf = {**detector.conf, "desnet_precision": precision, "warm_malloc": warm}
+        self.conf = {**detector.conf, "desnet_precision": precision, "warm_malloc": warm, "threads": threads}
         if warm:
             warm_malloc()
         self.pretrained = bool(pretrained)
@@ -212,8 +221,16 @@ class SobelNetDesNet(LocalFeature):
         check_image(img)
         return img
 
+    def _threads(self, img: torch.Tensor):
+        """The thread policy's block for a CPU call on ``img`` (a no-op on GPUs or with ``threads=None``)."""
+        if self._thread_policy is None or img.device.type != "cpu":
+            return contextlib.nullcontext()
+        return self._thread_policy(img.shape[0] * img.shape[-2] * img.shape[-1])
+
     def forward(self, img: torch.Tensor, mask: torch.Tensor | None = None):  # type: ignore[override]
-        return super().forward(self._gray(img), mask)
+        img = self._gray(img)  # checks first: the thread policy reads the shape
+        with self._threads(img):
+            return super().forward(img, mask)
 
     def detect_and_describe(self, img: torch.Tensor, mask: torch.Tensor | None = None
                             ) -> tuple[Keypoints, torch.Tensor]:
@@ -233,5 +250,6 @@ class SobelNetDesNet(LocalFeature):
         """
         p = next(self.parameters())
         img = to_gray_tensor(image).to(device=p.device, dtype=p.dtype)
-        kp, descs = self.detect_and_describe(img)  # checks the image
-        return single_image_features(kp, descs, img)
+        with self._threads(img):
+            kp, descs = self.detect_and_describe(img)  # checks the image
+            return single_image_features(kp, descs, img)

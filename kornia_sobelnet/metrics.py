@@ -44,8 +44,8 @@ def mutual_nn_pairs(dist: torch.Tensor) -> torch.Tensor:
     """Index pairs (K, 2) that are each other's nearest neighbour in a (N0, N1) distance matrix."""
     if dist.shape[0] == 0 or dist.shape[1] == 0:
         return torch.empty(0, 2, dtype=torch.long, device=dist.device)
-    nn01 = dist.argmin(dim=1)
-    nn10 = dist.argmin(dim=0)
+    nn01 = dist.min(dim=1).indices  # first minimum on ties, as argmin; a row reduction is the fast one
+    nn10 = dist.t().contiguous().min(dim=1).indices
     i0 = torch.arange(dist.shape[0], device=dist.device)
     keep = nn10[nn01] == i0
     return torch.stack([i0[keep], nn01[keep]], dim=1)

@@ -182,12 +182,18 @@ def _all_finite(x: torch.Tensor) -> bool:
     return bool(torch.isfinite(x.sum(dtype=acc))) or bool(torch.isfinite(x).all())
 
 
-def check_image(image: torch.Tensor, name: str = "image", channels: int | None = 1) -> None:
-    r"""Raise a clear error for anything a model cannot take: wrong type, rank, channels, dtype, size, NaN/Inf."""
+def check_image(image: torch.Tensor, name: str = "image", channels: int | None = 1,
+                value_range: tuple[float, float] | None = (0.0, 1.0)) -> None:
+    r"""Raise a clear error for anything a model cannot take: wrong type, rank, channels, dtype, an empty batch, too
+    small, NaN/Inf, or values outside ``value_range`` (1e-3 tolerance; None: no range, e.g. for score maps).
+
+    The range and finiteness come from one ``aminmax`` pass (NaN propagates into both, Inf into one)."""
     if not isinstance(image, torch.Tensor):
         raise TypeError(f"{name} must be a torch.Tensor of shape (B, 1, H, W), got {type(image).__name__}")
     if image.dim() != 4:
         raise ValueError(f"{name} must have shape (B, C, H, W) (4 dims), got {tuple(image.shape)}")
+    if image.shape[0] == 0:
+        raise ValueError(f"{name} is an empty batch (shape {tuple(image.shape)}): pass at least one image")
     if channels is not None and image.shape[1] != channels:
         raise ValueError(
             f"{name} must have {channels} channel(s), got {image.shape[1]} in shape {tuple(image.shape)}; "
@@ -199,11 +205,23 @@ def check_image(image: torch.Tensor, name: str = "image", channels: int | None =
     if min(h, w) < min_image_size:
         raise ValueError(f"{name} is {h}x{w}; the pyramid and the stride-8 descriptor need at least "
                          f"{min_image_size}x{min_image_size} pixels")
-    if not _all_finite(image):
+    if value_range is None:
+        if not _all_finite(image):
+            raise ValueError(f"{name} contains NaN or Inf values")
+        return
+    lo, hi = (float(v) for v in torch.aminmax(image.detach()))
+    if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ValueError(f"{name} contains NaN or Inf values")
+    if lo < value_range[0] - 1e-3 or hi > value_range[1] + 1e-3:
+        raise ValueError(f"{name} values must be in [{value_range[0]:g}, {value_range[1]:g}], got min {lo:.3g}, "
+                         f"max {hi:.3g}; divide 0..255 images by 255 (extract() takes uint8 as it is)")
 
 
 ArrayLike = Union[np.ndarray, torch.Tensor]
+
+
+#: ITU-R BT.601 luma weights (R, G, B), as kornia.color.rgb_to_grayscale and OpenCV
+_GRAY_WEIGHTS = torch.tensor([0.299, 0.587, 0.114])
 
 
 def to_gray_tensor(image: ArrayLike) -> torch.Tensor:
@@ -212,6 +230,11 @@ def to_gray_tensor(image: ArrayLike) -> torch.Tensor:
     Accepts numpy arrays or tensors, ``uint8`` (0..255) or float (0..1), shaped ``HxW``, ``HxWx1``, ``HxWx3``
     (RGB, numpy layout), ``1xHxW``, ``3xHxW`` (torch layout) or already ``1x1xHxW`` / ``1x3xHxW``.
     """
+    if isinstance(image, np.ndarray) and image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] in (3, 4) \
+            and min(image.shape[:2]) > 0:
+        # the common case, an 8-bit RGB(A) array as read from disk: one pass, weights pre-scaled by 1/255
+        t = torch.from_numpy(np.ascontiguousarray(image[..., :3])).to(torch.float32)
+        return (t @ (_GRAY_WEIGHTS / 255.0)).clamp_(0.0, 1.0)[None, None]
     if isinstance(image, np.ndarray):
         if image.dtype == object or not (np.issubdtype(image.dtype, np.number) or image.dtype == bool):
             raise TypeError(f"image array has unsupported dtype {image.dtype}")
@@ -246,7 +269,7 @@ def to_gray_tensor(image: ArrayLike) -> torch.Tensor:
     else:
         raise TypeError(f"image dtype {t.dtype} is not supported: use uint8 (0..255) or float (0..1)")
     if t.shape[0] == 3:
-        w = torch.tensor([0.299, 0.587, 0.114], dtype=t.dtype, device=t.device)
+        w = _GRAY_WEIGHTS.to(dtype=t.dtype, device=t.device)
         t = (t * w[:, None, None]).sum(0, keepdim=True)
     return t[None]
 

@@ -12,11 +12,15 @@ process's policy, not just this package's.
 
 from __future__ import annotations
 
+import collections
+import contextlib
 import ctypes
 import ctypes.util
 import platform
+import statistics
+import time
 
-__all__ = ["tune_malloc", "warm_malloc"]
+__all__ = ["ThreadPolicy", "tune_malloc", "warm_malloc"]
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
@@ -81,3 +85,129 @@ def tune_malloc(mmap_threshold: int = 1 << 30, trim_threshold: int = (1 << 31) -
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
     return bool(mallopt(_M_MMAP_THRESHOLD, int(mmap_threshold))) and bool(mallopt(_M_TRIM_THRESHOLD,
                                                                                    int(trim_threshold)))
+
+
+class _Arms:
+    """The thread-count choice for one image-size bucket (see :class:`ThreadPolicy`)."""
+
+    def __init__(self, window: int = 8, explore_every: int = 24, max_interval: int = 384) -> None:
+        self.window = int(window)
+        self.explore_every = int(explore_every)
+        self.max_interval = int(max_interval)
+        self._interval = self.explore_every
+        self._next = self.explore_every
+        self._explored: tuple[int, int] | None = None  # (explored count, best before the try)
+        self._times: dict[int, collections.deque] = {}
+        self._calls = 0
+        self._tries = 0
+
+    @staticmethod
+    def candidates(n: int) -> list[int]:
+        return sorted({n, max(1, n // 2), 1}, reverse=True)
+
+    def _median(self, k: int) -> float:
+        return statistics.median(self._times[k])
+
+    def choose(self, n: int) -> int:
+        """The thread count for the next call when the user's setting is ``n``."""
+        cands = self.candidates(n)
+        for k in cands:
+            self._times.setdefault(k, collections.deque(maxlen=self.window))
+        counts = [len(self._times[k]) for k in cands]
+        if min(counts) < 3:  # first 3 timings of each count, taken in turn (a cold first call hits them alike)
+            return cands[counts.index(min(counts))]
+        self._calls += 1
+        best = min(cands, key=self._median)
+        if self._explored is not None:  # the last call was a try: was it faster than the choice's median?
+            k_try, before = self._explored
+            promising = best != before or (self._times[k_try] and self._times[k_try][-1] < self._median(before))
+            self._interval = self.explore_every if promising else min(2 * self._interval, self.max_interval)
+            self._next = self._calls + self._interval
+            self._explored = None
+        if self._calls >= self._next and len(cands) > 1:
+            others = [k for k in cands if k != best]
+            k = others[self._tries % len(others)]
+            self._tries += 1
+            self._explored = (k, best)
+            return k
+        return best
+
+    def record(self, k: int, ms_per_mpx: float) -> None:
+        self._times.setdefault(k, collections.deque(maxlen=self.window)).append(ms_per_mpx)
+
+
+class ThreadPolicy:
+    r"""Picks the intra-op thread count of each CPU call by measurement, so a busy machine does not stall it.
+
+    Why: with 2 threads on 2 cores and one core taken by another process, every one of the ~100 short parallel
+    regions of an extraction waits for the thread that the scheduler has parked behind the other process (an
+    OpenMP region ends only when all its threads arrive): docs/benchmarks.md measured the default extraction at
+    p50 137-270 ms that way, against 20-25 ms idle and 30-40 ms on one thread. ``OMP_WAIT_POLICY=PASSIVE`` helps
+    under load but doubles the idle time and must be set before torch starts, so instead each call runs with one
+    of the candidate counts (1, half, all of ``torch.get_num_threads()``), timed per megapixel, and the policy
+    keeps the one with the lowest recent median: all threads on an idle machine, fewer when other processes run.
+    The chosen count's own timings move the choice as soon as it slows down; to notice that another count became
+    faster, one call tries it after ``explore_every`` calls; the interval doubles (up to ``max_interval``) each
+    time a try is slower than the current choice and falls back to ``explore_every`` when it is faster, so a steady
+    machine pays for very few slow calls and a machine that became idle again is noticed within a few tries.
+    The user's ``torch.get_num_threads()`` is restored after every call. Not meant for concurrent calls from
+    several Python threads (the count is process-wide).
+
+    Timings are kept per image size (pixel counts within a factor of 2 share them), since the best count depends
+    on the size.
+
+    Args:
+        window: recent timings kept per candidate (the median of these decides).
+        explore_every: calls between two tries of a non-best candidate.
+    """
+
+    def __init__(self, window: int = 8, explore_every: int = 24, max_interval: int = 384) -> None:
+        self._args = (window, explore_every, max_interval)
+        self._buckets: dict[int, _Arms] = {}
+        self._active = False
+
+    candidates = staticmethod(lambda n: _Arms.candidates(n))
+
+    def _arms(self, pixels: int) -> _Arms:
+        b = max(0, int(pixels)).bit_length()
+        if b not in self._buckets:
+            self._buckets[b] = _Arms(*self._args)
+        return self._buckets[b]
+
+    def choose(self, n: int, pixels: int = 0) -> int:
+        """The thread count for the next call on ``pixels`` pixels when the user's setting is ``n``."""
+        return self._arms(pixels).choose(n)
+
+    def record(self, k: int, ms_per_mpx: float, pixels: int = 0) -> None:
+        self._arms(pixels).record(k, ms_per_mpx)
+
+    @property
+    def _times(self) -> dict[int, collections.deque]:  # all buckets' timings (for inspection and tests)
+        out: dict[int, collections.deque] = {}
+        for arms in self._buckets.values():
+            for k, d in arms._times.items():
+                out.setdefault(k, collections.deque()).extend(d)
+        return out
+
+    @contextlib.contextmanager
+    def __call__(self, pixels: int):
+        """Run the block with the chosen thread count and record its time (nested blocks run as they are)."""
+        import torch
+
+        if self._active:
+            yield
+            return
+        user = torch.get_num_threads()
+        k = self.choose(user, pixels)
+        self._active = True
+        if k != user:
+            torch.set_num_threads(k)
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            dt = time.perf_counter() - t0
+            if k != user:
+                torch.set_num_threads(user)
+            self._active = False
+        self.record(k, 1e3 * dt / max(pixels / 1e6, 1e-3), pixels)

@@ -7,10 +7,14 @@ The format is a plain ``torch.save({"state_dict": ..., "config": {...}})`` file 
 from __future__ import annotations
 
 import importlib.resources
+import pickle
+import re
 from pathlib import Path
 from typing import Any
 
 import torch
+
+from .errors import InvalidWeightsError
 
 __all__ = ["packaged_weights", "load_weights", "save_weights", "WeightsNotFoundError", "PretrainedMixin",
            "config_weights_name", "resolve_config"]
@@ -42,12 +46,29 @@ def load_weights(path_or_name: str | Path) -> dict[str, Any]:
                 "file with from_pretrained(PATH) or --weights, or use pretrained=False for random weights."
             )
         path = packaged
-    data = torch.load(path, map_location="cpu", weights_only=True)
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # random bytes: UnpicklingError; truncated: RuntimeError / OSError from the zip reader
+        raise InvalidWeightsError(f"{path} is not a valid weights file ({_load_failure(e)}); expected what "
+                                  "train.py exports (sobelnet.pth / desnet.pth)") from None
     if isinstance(data, dict) and "state_dict" not in data and all(isinstance(v, torch.Tensor) for v in data.values()):
         data = {"state_dict": data}
     if not isinstance(data, dict) or "state_dict" not in data:
-        raise ValueError(f"{path} is not a kornia-sobelnet weights file (expected a dict with 'state_dict')")
+        raise InvalidWeightsError(f"{path} is not a kornia-sobelnet weights file (expected a dict with 'state_dict')")
     return data
+
+
+def _load_failure(e: Exception) -> str:
+    """One short reason for a failed ``torch.load(weights_only=True)``."""
+    msg = re.sub(r"\x1b\[[0-9;]*m", "", str(e))
+    if "Unsupported global" in msg or "GLOBAL" in msg:
+        return "it holds pickled Python objects, which are never loaded: weights_only=True"
+    if "Weights only load failed" in msg or isinstance(e, pickle.UnpicklingError):
+        return "not a file written by torch.save"
+    first = msg.strip().splitlines()[0] if msg.strip() else type(e).__name__
+    if isinstance(e, (OSError, RuntimeError, EOFError)):
+        return f"truncated or corrupt archive: {first[:120]}"
+    return f"torch.load failed: {first[:160]}"
 
 
 def save_weights(path: str | Path, state_dict: dict[str, torch.Tensor], config: dict[str, Any] | None = None,
@@ -89,9 +110,14 @@ class PretrainedMixin:
     @classmethod
     def from_pretrained(cls, path: str | Path | None = None):
         """Build the network from a weights file (default: the packaged one), architecture included."""
-        data = load_weights(path if path is not None else cls.weights_name)
-        net = cls(**{k: v for k, v in data.get("config", {}).items() if k in cls.default_conf})
-        net.load_state_dict(data["state_dict"], strict=True)
+        src = path if path is not None else cls.weights_name
+        data = load_weights(src)
+        try:
+            net = cls(**{k: v for k, v in data.get("config", {}).items() if k in cls.default_conf})
+            net.load_state_dict(data["state_dict"], strict=True)
+        except (RuntimeError, ValueError, TypeError) as e:
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise InvalidWeightsError(f"{src} does not hold {cls.__name__} weights ({first[:160]})") from None
         return net.eval()
 
     def set_channels_last(self, enabled: bool = True):

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from kornia_sobelnet.cli import sample_pair
+from kornia_sobelnet.factory import sample_pair
 from kornia_sobelnet.io import read_gray
 
 REPO = Path(__file__).resolve().parents[1]

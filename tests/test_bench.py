@@ -8,7 +8,8 @@ import torch
 from kornia_sobelnet.bench.extractors import Features, PeerUnavailable, build_extractor
 from kornia_sobelnet.bench.homography import evaluate_pair, read_sequences
 from kornia_sobelnet.bench.multiview import View, _evaluate_pair, fundamental_from_poses, nsgd, pose_auc
-from kornia_sobelnet.cli import main, sample_pair
+from kornia_sobelnet.cli import main
+from kornia_sobelnet.factory import sample_pair
 from kornia_sobelnet.metrics import repeatability
 
 
@@ -142,11 +143,38 @@ def test_speed_cli(tmp_path, capsys):
     assert main(["bench", "speed", "--methods", "sobelnet", "--sizes", "160x120,320x240", "--warmup", "1",
                  "--repeats", "2", "--out", str(tmp_path)]) == 0
     text = capsys.readouterr().out
-    assert "| sobelnet | SobelNet | 160x120 |" in text and "| sobelnet | extract | 320x240 |" in text
-    assert "scaling: sobelnet extract" in text
+    assert "| sobelnet | 160x120 |" in text and "| sobelnet | 320x240 |" in text
+    assert "8-bit RGB image" in text and "scaling: sobelnet extract" in text
     rows = json.loads((tmp_path / "speed.json").read_text())["rows"]
     assert {r["part"] for r in rows} == {"SobelNet", "DesNet", "extract"}
-    assert all(r["median_ms"] > 0 for r in rows)
+    assert all(r["median_ms"] > 0 and r["p90_ms"] >= r["median_ms"] * 0.999 for r in rows)
+
+
+def test_speed_times_every_method_from_the_same_uint8_image(monkeypatch):
+    """Each method's extract job is handed the 8-bit HxWx3 array itself (conversions inside the timer), one per
+    size, and ours goes through the public extract()."""
+    pytest.importorskip("cv2")
+    from kornia_sobelnet.bench import speed
+    from kornia_sobelnet.feature import SobelNetDesNet
+
+    seen = []
+    import kornia_sobelnet.bench.extractors as ex
+
+    orig = ex.Extractor.__call__
+
+    def spy(self, image):
+        seen.append((self.name, type(image).__name__, getattr(image, "dtype", None), image.shape))
+        return orig(self, image)
+
+    calls = []
+    orig_extract = SobelNetDesNet.extract
+    monkeypatch.setattr(SobelNetDesNet, "extract", lambda self, im: calls.append(im.shape) or orig_extract(self, im))
+    monkeypatch.setattr(ex.Extractor, "__call__", spy)
+    rows = speed.run_speed(["sobelnet", "sift"], [(60, 80), (120, 160)], num_features=100, warmup=1, repeats=1)
+    assert {(n, t, str(d)) for n, t, d, _ in seen} == {("sobelnet", "ndarray", "uint8"), ("sift", "ndarray", "uint8")}
+    assert {s for *_, s in seen} == {(60, 80, 3), (120, 160, 3)}  # each size gets its own image
+    assert (120, 160, 3) in calls and (60, 80, 3) in calls
+    assert {(r.method, r.part) for r in rows} >= {("sobelnet", "extract"), ("sift", "extract"), ("sobelnet", "DesNet")}
 
 
 def test_speed_cli_both_configs_bf16_and_malloc(tmp_path, capsys):
@@ -162,7 +190,7 @@ def test_speed_cli_both_configs_bf16_and_malloc(tmp_path, capsys):
 
 def test_homography_bf16_keeps_float32_keypoints():
     ex = build_extractor("sobelnet-fast", 200, nms_size=5, precision="bf16")
-    f = ex(torch.rand(3, 96, 128))
+    f = ex((np.random.default_rng(0).random((96, 128, 3)) * 255).astype(np.uint8))
     assert f.keypoints.dtype == torch.float32 and f.descriptors.dtype == torch.float32
     assert f.keypoints.shape[0] > 0
 
@@ -218,3 +246,73 @@ def test_cuda_timing_uses_cuda_events(monkeypatch):
     ms = speed.time_once(lambda: calls.append("fn"), device="cuda")
     assert calls == ["sync", "record", "fn", "record", "sync"] and ms == 5.0
     assert speed.time_fn(lambda: None, warmup=1, repeats=3, device="cpu") >= 0.0
+
+
+def test_untrained_baselines_keep_the_architecture_and_the_desnet():
+    from kornia_sobelnet import SobelNetDesNet
+
+    trained = SobelNetDesNet(pretrained=True, warm_malloc=False)
+    f0 = build_extractor("sobelnet-untrained", 100).feature
+    f0b = build_extractor("sobelnet-untrained", 100).feature
+    f1 = build_extractor("sobelnet-untrained-s1", 100).feature
+    rnd = build_extractor("sobelnet-random", 100).feature
+
+    def same(a, b):
+        return all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
+
+    assert same(f0.desnet, trained.desnet) and same(f1.desnet, trained.desnet)  # the packaged DesNet
+    assert not same(f0.sobelnet, trained.sobelnet) and not same(f0.sobelnet, f1.sobelnet)  # seeds differ
+    assert same(f0.sobelnet, f0b.sobelnet)  # and are reproducible
+    assert not same(rnd.desnet, trained.desnet)
+    assert f0.sobelnet.conf == trained.sobelnet.conf
+
+
+def test_make_val_builds_a_held_out_hpatches_set(tmp_path, capsys):
+    from kornia.geometry.transform import warp_perspective
+
+    from kornia_sobelnet.data.dataset import list_images, sample_images_root, split_files
+    from kornia_sobelnet.io import read_image
+
+    photos = sample_images_root() / "photos"
+    out = tmp_path / "val"
+    assert main(["bench", "make-val", str(photos), "--out", str(out), "--sequences", "2", "--val-fraction", "0.4",
+                 "--longest", "200", "--no-progress"]) == 0
+    assert "2 sequences (1 viewpoint, 1 illumination, 10 pairs)" in capsys.readouterr().out
+    pairs = read_sequences(out)
+    assert len(pairs) == 10 and {p.split for p in pairs} == {"v", "i"}
+    manifest = json.loads((out / "manifest.json").read_text())
+    train, held = split_files(list_images(photos), 0.4, 0)
+    sources = {photos / s["source"] for s in manifest["sequences"]}
+    assert sources <= set(held) and not sources & set(train)  # never a training photo
+    for p in pairs:
+        ref, tgt = read_image(p.image0), read_image(p.image1)
+        h = torch.from_numpy(p.H).float()
+        if p.split == "i":
+            assert np.allclose(p.H, np.eye(3)) and not torch.equal(ref, tgt)
+            continue
+        assert not np.allclose(p.H, np.eye(3))
+        warped = warp_perspective(ref[None], h[None], tgt.shape[-2:], align_corners=True)[0]
+        valid = warp_perspective(torch.ones(1, 1, *ref.shape[-2:]), h[None], tgt.shape[-2:],
+                                 align_corners=True)[0, 0] > 0.999
+        assert valid.float().mean() > 0.3
+        assert (warped - tgt).abs().mean(0)[valid].mean() < 0.02  # H_1_k really maps 1.png onto k.png
+        assert tgt.mean(0).min() > 0 or (tgt.sum(0) == 0).float().mean() < 0.001  # no black border
+    first = (out / pairs[0].sequence / "6.png").read_bytes()
+    assert main(["bench", "make-val", str(photos), "--out", str(out), "--sequences", "2"]) == 2  # not overwritten
+    assert main(["bench", "make-val", str(photos), "--out", str(out), "--sequences", "2", "--val-fraction", "0.4",
+                 "--longest", "200", "--no-progress", "--overwrite"]) == 0
+    assert (out / pairs[0].sequence / "6.png").read_bytes() == first  # seeded: the same files again
+
+
+def test_nothing_imports_the_cli():
+    """Imports flow one way: the CLI sits on top (factory -> bench -> cli)."""
+    import re
+    from pathlib import Path
+
+    import kornia_sobelnet
+
+    pkg = Path(kornia_sobelnet.__file__).parent
+    offenders = [str(p.relative_to(pkg)) for p in pkg.rglob("*.py") if p.name != "cli.py" or p.parent != pkg
+                 if re.search(r"from \.+cli import|import kornia_sobelnet\.cli|from kornia_sobelnet\.cli",
+                              p.read_text())]
+    assert offenders == []

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from kornia_sobelnet.cli import main, sample_pair
+from kornia_sobelnet.cli import main
+from kornia_sobelnet.factory import sample_pair
 
 
 def test_demo_says_random_weights_first_and_writes_picture(tmp_path, capsys):
@@ -38,8 +39,9 @@ def test_match_and_picture(tmp_path, capsys):
 def test_extract_writes_npz(tmp_path):
     p0, p1, _ = sample_pair()
     assert main(["extract", str(p0), str(p1.parent / "photos"), "--out", str(tmp_path), "--max-keypoints", "100"]) == 0
-    files = sorted(tmp_path.glob("*.npz"))
-    assert len(files) == 6  # graffiti_1 + the five photos
+    files = sorted(tmp_path.rglob("*.npz"))
+    assert len(files) == 6  # graffiti_1 + the five photos (under photos/, mirroring the folder argument)
+    assert len(list((tmp_path / "photos").glob("*.npz"))) == 5
     d = np.load(tmp_path / "graffiti_1.npz")
     n = d["keypoints"].shape[0]
     assert 0 < n <= 100 and d["descriptors"].shape == (n, 128) and d["scores"].shape == (n,)
@@ -56,7 +58,7 @@ def test_config_option_picks_the_architecture(tmp_path, capsys, config):
     if SobelNetDesNet.has_packaged_weights(config):
         assert f"({config} configuration)" in first
     assert np.load(tmp_path / "graffiti_1.npz")["descriptors"].shape[1] == 128
-    from kornia_sobelnet.cli import build_feature
+    from kornia_sobelnet.factory import build_feature
 
     feat = build_feature(None, 50, 5, "cpu", say=lambda *_: None, config=config)
     assert feat.sobelnet.conf == SobelNet(config=config).conf
@@ -87,8 +89,8 @@ def test_missing_and_corrupt_files(tmp_path, capsys):
     p0, _, _ = sample_pair()
     assert main(["match", str(bad), str(p0)]) == 2
     assert "cannot read image" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        main(["extract", str(tmp_path / "missing_dir"), "--out", str(tmp_path / "o")])
+    assert main(["extract", str(tmp_path / "missing_dir"), "--out", str(tmp_path / "o")]) == 2
+    assert "no images found" in capsys.readouterr().err
 
 
 def test_console_script_help():

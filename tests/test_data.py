@@ -38,7 +38,7 @@ class TestPairs:
         assert float((v0 - v1).abs().median()) < 0.05
 
     def test_folder_skips_corrupt_and_small_files(self, tmp_path, graffiti):
-        from kornia_sobelnet.cli import sample_pair
+        from kornia_sobelnet.factory import sample_pair
 
         rgb = read_image(sample_pair()[0])
         sub = tmp_path / "a" / "b"

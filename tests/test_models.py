@@ -218,3 +218,22 @@ def test_fused_desnet_is_the_same_computation():
         with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
             assert not desnet_module._can_fuse(x, net.net)
             assert net(x).dtype == torch.bfloat16  # autocast still reaches the convolutions
+
+
+@pytest.mark.parametrize("config", ["paper", "fast"])
+def test_desnet_strips_give_the_whole_image_descriptors(config):
+    """describe() of a large image runs in row strips; the descriptors equal the whole-image ones, keypoints on
+    strip edges and image borders included."""
+    from kornia_sobelnet import DesNet
+
+    torch.manual_seed(0)
+    net = DesNet(pretrained=False, config=config).eval()
+    img = torch.rand(2, 1, 203, 157)
+    ys = torch.cat([torch.arange(0.0, 203.0, 3.7), torch.tensor([0.0, 202.0, 31.9, 32.0, 32.1, 63.5, 64.0])])
+    xy = torch.stack([torch.rand(ys.numel()) * 156, ys], dim=-1)[None].repeat(2, 1, 1)
+    with torch.inference_mode():
+        whole = net.describe(img, xy)
+        net.conf["tile_pixels"] = 157 * 32  # 4-map-row strips: many strip edges
+        strips = net.describe(img, xy)
+    assert torch.allclose(whole, strips, atol=1e-5), (whole - strips).abs().max()
+    assert net.strip_halo() >= 1 + net.receptive_field() // 2 // net.stride

@@ -134,3 +134,15 @@ class TestSampleDescriptors:
         m = torch.randn(2, 16, 5, 6)
         out = sample_descriptors(m, torch.rand(2, 7, 2) * 40, stride=8)
         torch.testing.assert_close(out.norm(dim=-1), torch.ones(2, 7))
+
+
+def test_uint8_rgb_fast_path_equals_the_generic_conversion():
+    import numpy as np
+
+    from kornia_sobelnet.ops import to_gray_tensor
+
+    img = (np.random.default_rng(0).random((37, 53, 4)) * 255).astype(np.uint8)  # RGBA: alpha dropped
+    fast = to_gray_tensor(img)
+    generic = to_gray_tensor(torch.from_numpy(img[..., :3].copy()).permute(2, 0, 1))  # the tensor (C, H, W) path
+    assert fast.shape == generic.shape == (1, 1, 37, 53)
+    assert torch.allclose(fast, generic, atol=1e-6)

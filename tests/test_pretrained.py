@@ -73,7 +73,7 @@ def test_speed_optimisations_keep_the_output(tile_pixels):
     """
     import numpy as np
 
-    from kornia_sobelnet.cli import sample_pair
+    from kornia_sobelnet.factory import sample_pair
     from kornia_sobelnet.io import read_image
 
     ref = np.load(Path(__file__).parent / "data" / "reference_paper_graffiti1.npz")

@@ -62,7 +62,7 @@ def test_instantiate(stage, tmp_path):
     opt = model.configure_optimizers()
     assert isinstance(opt, torch.optim.Adam)
     callbacks = [instantiate(c) for c in cfg.callbacks.values()]
-    assert [type(c).__name__ for c in callbacks] == ["ModelCheckpoint", "ModelCheckpoint", "ExportWeights"]
+    assert [type(c).__name__ for c in callbacks] == ["ModelCheckpoint", "LastCheckpoint", "ExportWeights"]
     loss = model.training_step(batch, 0)
     assert torch.isfinite(loss) and loss.requires_grad
 
@@ -169,3 +169,95 @@ def test_plot_log_joins_versions(tmp_path):
     out = tmp_path / "curve.png"
     assert main(["plot-log", str(a), str(b), "--keys", "train/loss,val/rep", "--out", str(out)]) == 0
     assert out.stat().st_size > 5000
+
+
+def _step(path: Path) -> int:
+    return torch.load(path, map_location="cpu", weights_only=False)["global_step"]
+
+
+@pytest.mark.parametrize("first, second, end", [(5, 10, 10), (20, 30, 24)])
+def test_resume_after_max_steps_mid_epoch(tmp_path, first, second, end):
+    """The default schedule has 8 steps per epoch and 3 epochs: a run cut by max_steps mid-epoch, started again
+    with a larger max_steps, finishes that epoch and goes on (20 then 30 ends at 24, the 3 epochs' end)."""
+    common = ["stage=detector", "data.crop=[64,96]", "data.val_pairs=2", "trainer.enable_progress_bar=false"]
+    run = [sys.executable, str(REPO / "train.py"), f"paths.output_dir={tmp_path}", *common]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    for steps in (first, second):
+        res = subprocess.run([*run, f"trainer.max_steps={steps}"], cwd=tmp_path, env=env, capture_output=True,
+                             text=True, timeout=600)
+        assert res.returncode == 0, res.stderr[-2000:]
+    ckpt = torch.load(tmp_path / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
+    assert ckpt["global_step"] == end
+    if end % 8:  # stopped mid-epoch again: that epoch holds end % 8 batches (epoch 0 was finished first)
+        assert ckpt["epoch"] == end // 8
+        assert ckpt["loops"]["fit_loop"]["epoch_loop.batch_progress"]["current"]["ready"] == end % 8
+
+
+def test_sigterm_saves_last_checkpoint_before_the_first_periodic_one(tmp_path):
+    import signal
+    import time
+
+    cmd = [sys.executable, str(REPO / "train.py"), f"paths.output_dir={tmp_path}", "stage=detector",
+           "data.crop=[64,96]", "data.val_pairs=2", "data.train_length=4000", "trainer.max_steps=2000",
+           "callbacks.last_checkpoint.every_n_train_steps=100000", "trainer.enable_progress_bar=false",
+           "trainer.log_every_n_steps=1"]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env={**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"},
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.time() + 240
+        while time.time() < deadline and not list(tmp_path.glob("logs/version_*/metrics.csv")):
+            time.sleep(0.5)  # the CSV logger writes after the first logged steps: training is under way
+        assert proc.poll() is None, proc.stdout.read()[-2000:]
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    last = tmp_path / "checkpoints" / "last.ckpt"
+    assert "signal SIGTERM: saved" in out and last.is_file(), out[-2000:]
+    assert 0 < _step(last) < 2000
+    assert not list((tmp_path / "checkpoints").glob(".last.ckpt.tmp"))  # written atomically
+
+
+def test_corrupt_last_checkpoint_is_named(tmp_path):
+    (tmp_path / "checkpoints").mkdir()
+    good = tmp_path / "checkpoints" / "last.ckpt"
+    torch.save({"x": torch.zeros(1000)}, good)
+    good.write_bytes(good.read_bytes()[:300])  # truncated, as a kill during a save would leave it
+    res = subprocess.run([sys.executable, str(REPO / "train.py"), f"paths.output_dir={tmp_path}", *QUICK],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert res.returncode != 0 and "last.ckpt is truncated or corrupt" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_folder_data_without_root_and_without_usable_images(tmp_path):
+    res = subprocess.run([sys.executable, str(REPO / "train.py"), f"paths.output_dir={tmp_path}", "data=folder",
+                          *QUICK], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert res.returncode != 0 and "needs a photo folder: add data.root=" in res.stderr
+    assert "Traceback" not in res.stderr
+    from kornia_sobelnet.data.dataset import sample_images_root
+
+    res = subprocess.run([sys.executable, str(REPO / "train.py"), f"paths.output_dir={tmp_path}", "data=folder",
+                          f"data.root={sample_images_root() / 'photos'}", "data.min_size=5000", *QUICK],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert res.returncode != 0 and "no usable validation image" in res.stderr and "min_size=5000" in res.stderr
+
+
+@pytest.mark.slow
+def test_ddp_validation_metric_equals_single_process(tmp_path):
+    """val/rep is synced across ranks: two CPU processes, each with half of the validation pairs, log the value a
+    single process logs on all of them (lr 0: the same weights in both runs)."""
+    import csv
+
+    common = ["stage=detector", "trainer.max_steps=1", "model.optimizer.lr=0.0", "data.val_pairs=4",
+              "data.batch_size=2", "trainer.num_sanity_val_steps=0", "trainer.val_check_interval=1"]
+
+    def val_rep(out, *extra):
+        _train(out, *common, *extra, timeout=600)
+        rows = [r for f in sorted(out.glob("logs/version_*/metrics.csv")) for r in csv.DictReader(f.open())]
+        return [float(r["val/rep"]) for r in rows if r.get("val/rep")]
+
+    (tmp_path / "one").mkdir()
+    (tmp_path / "two").mkdir()
+    single = val_rep(tmp_path / "one")
+    ddp = val_rep(tmp_path / "two", "trainer=ddp")
+    assert single and ddp and ddp[0] == pytest.approx(single[0], abs=1e-6)

@@ -6,11 +6,9 @@ model_checkpoint:             # the best validation score so far
   mode: max
   save_top_k: 1
   save_last: false
-last_checkpoint:              # last.ckpt every N steps and at each epoch end: what a killed run resumes from
-  _target_: pytorch_lightning.callbacks.ModelCheckpoint
+last_checkpoint:              # last.ckpt every N steps, at max_steps, at each epoch end, on SIGTERM/SIGINT (atomic)
+  _target_: kornia_sobelnet.training.callbacks.LastCheckpoint
   dirpath: ${paths.output_dir}/checkpoints
-  save_top_k: 0
-  save_last: true
   every_n_train_steps: 50
 export_weights:               # sobelnet.pth / desnet.pth (best) and *_last.pth, loadable with from_pretrained
   _target_: kornia_sobelnet.training.callbacks.ExportWeights
@@ -18,3 +16,4 @@ export_weights:               # sobelnet.pth / desnet.pth (best) and *_last.pth,
   filename: ${stage.export}
   monitor: ${stage.monitor}
   mode: max
+  every_n_train_steps: 0      # > 0: also <stem>_step<N>.pth snapshots, to choose on the validation benchmark

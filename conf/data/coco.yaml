@@ -3,7 +3,8 @@
 defaults:
   - samples
   - _self_
-root: ???
+root: null                    # required: data.root=/path/to/photos
+require_root: true
 min_size: 480
 crop: [480, 480]
 val_fraction: 0.03

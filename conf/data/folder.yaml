@@ -2,7 +2,8 @@
 defaults:
   - samples
   - _self_
-root: ???
+root: null                    # required: data.root=/path/to/photos
+require_root: true
 min_size: 240
 val_fraction: 0.05
 val_pairs: 64

@@ -17,3 +17,6 @@ transform:
   brightness: 0.2
   contrast: [0.7, 1.3]
   hue: 0.1
+  gamma: 1.0                  # gamma in [1/g, g]; 1 = off
+  blur: 0.0                   # Gaussian blur sigma up to this (px); 0 = off
+  noise: 0.0                  # Gaussian noise sigma up to this; 0 = off

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import torch
 
+from ..errors import require_extra
 from .extractors import DEFAULT_METHODS, METHODS, PeerUnavailable, build_extractor
 
 __all__ = ["add_bench_parser", "markdown_table"]
@@ -66,6 +67,7 @@ def _header(args, what: str) -> str:
 
 
 def cmd_homography(args) -> None:
+    require_extra("cv2", "bench", "bench homography (RANSAC, SIFT, ORB)")
     from .homography import evaluate_homography, read_sequences, summarize, to_json
     from .plots import plot_mma, plot_speed_accuracy
 
@@ -92,6 +94,7 @@ def cmd_homography(args) -> None:
 
 
 def cmd_multiview(args) -> None:
+    require_extra("cv2", "bench", "bench multiview (essential / fundamental matrix RANSAC)")
     from .multiview import evaluate_multiview, summarize_multiview, to_json
 
     torch.set_num_threads(args.threads)
@@ -117,6 +120,22 @@ def cmd_multiview(args) -> None:
     print(f"wrote {_finish(args, 'multiview', {'summary': summary, 'pairs': to_json(results)}, skipped)}")
 
 
+def speed_table(rows) -> tuple[list[str], list[list]]:
+    """One row per (method, size): the whole extraction (median, p90, x SIFT) and, for ours, the networks alone."""
+    header = ["method", "size", "extract ms", "p90 ms", "x SIFT", "SobelNet ms", "DesNet ms", "networks ms",
+              "GMACs", "peak RSS MB"]
+    out = []
+    for method, size in dict.fromkeys((r.method, r.size) for r in rows):
+        by = {r.part: r for r in rows if r.method == method and r.size == size}
+        e = by["extract"]
+        net = [by[k].ms_per_image for k in ("SobelNet", "DesNet") if k in by]
+        out.append([method, size, e.ms_per_image, e.p90_ms, "-" if e.ratio_to_sift is None else e.ratio_to_sift,
+                    *(f"{by[k].ms_per_image:.2f}" if k in by else "-" for k in ("SobelNet", "DesNet")),
+                    f"{sum(net):.2f}" if net else "-", "-" if e.gmacs is None else e.gmacs,
+                    "-" if e.peak_mb is None else e.peak_mb])
+    return header, out
+
+
 def cmd_speed(args) -> None:
     from dataclasses import asdict
 
@@ -131,19 +150,18 @@ def cmd_speed(args) -> None:
     warmed = False if tuned else warm_malloc()
     skipped: dict[str, str] = {}
     rows = run_speed(_methods(args.methods), sizes, args.max_keypoints, args.threads, args.warmup, args.repeats,
-                     args.batch, args.device, args.precision, args.weights, args.nms_size, skipped, args.schedule)
+                     args.batch, args.device, args.precision, args.weights, args.nms_size, skipped, args.schedule,
+                     args.load)
     auto = resolve_precision("auto", torch.device(args.device))
     print(_header(args, "speed") + f" | device {args.device}, {args.precision}, batch {args.batch}, "
-          f"{args.schedule} schedule ({args.repeats} rounds), "
+          f"{args.schedule} schedule ({args.repeats} rounds), {args.load} busy background process(es), "
           f"'sobelnet' = {DEFAULT_CONFIG}, DesNet auto = {auto} here, malloc "
           + ("tuned (kornia_sobelnet.perf.tune_malloc)" if tuned else
              "glibc default, warmed (kornia_sobelnet.perf.warm_malloc)" if warmed else "glibc default"))
-    print(markdown_table(["method", "part", "size", "batch", "median ms", "ms/image", "x SIFT", "GMACs",
-                          "peak RSS MB"],
-                         [[r.method, r.part, r.size, r.batch, r.median_ms, r.ms_per_image,
-                           "-" if r.ratio_to_sift is None else r.ratio_to_sift,
-                           "-" if r.gmacs is None else r.gmacs, "-" if r.peak_mb is None else r.peak_mb]
-                          for r in rows]))
+    print(f"input: the same 8-bit RGB image (HxWx3 uint8, as read from disk) for every method, through its public "
+          f"extraction path, conversions inside the timer; {args.max_keypoints} keypoints, NMS {args.nms_size} "
+          f"(ours); network-only columns: SobelNet / DesNet alone on a prepared grey tensor, batch {args.batch}")
+    print(markdown_table(*speed_table(rows)))
     for method in dict.fromkeys(r.method for r in rows):
         ext = {r.size: r.ms_per_image for r in rows if r.method == method and r.part == "extract"}
         if len(ext) >= 2:
@@ -152,7 +170,21 @@ def cmd_speed(args) -> None:
     print(f"wrote {_finish(args, 'speed', {'rows': [asdict(r) for r in rows]}, skipped)}")
 
 
+def cmd_make_val(args) -> None:
+    from .make_val import make_validation_set
+
+    m = make_validation_set(args.root, args.out, args.sequences, args.val_fraction, args.seed,
+                            tuple(d for d in args.exclude_dirs.split(",") if d), args.longest,
+                            overwrite=args.overwrite, progress=not args.no_progress)
+    kinds = [s["name"][0] for s in m["sequences"]]
+    print(f"wrote {len(kinds)} sequences ({kinds.count('v')} viewpoint, {kinds.count('i')} illumination, "
+          f"{5 * len(kinds)} pairs) to {args.out} from {len(kinds)} of the {m['held_out']} held-out photos of "
+          f"{args.root} (val_fraction {args.val_fraction}, seed {args.seed}); "
+          f"run: kornia-sobelnet bench homography {args.out}")
+
+
 def cmd_plot_log(args) -> None:
+    require_extra("matplotlib", "bench", "plot-log")
     from .plots import plot_training_log
 
     written = plot_training_log(args.csv, args.keys.split(","), args.out)
@@ -163,7 +195,7 @@ def add_bench_parser(sub) -> None:
     p = sub.add_parser("plot-log", help="plot metrics of a training run (runs/<stage>/<name>/logs/*/metrics.csv)")
     p.add_argument("csv", nargs="+", help="metrics.csv files (several: the versions of a resumed run)")
     p.add_argument("--keys", default="train/loss,val/rep", help="comma-separated logged keys")
-    p.add_argument("--out", default="training_curve.png")
+    p.add_argument("--out", default="outputs/training_curve.png", help="picture (default: outputs/training_curve.png)")
     p.set_defaults(func=cmd_plot_log)
 
     bench = sub.add_parser("bench", help="the paper's benchmarks, peers side by side").add_subparsers(
@@ -186,14 +218,26 @@ def add_bench_parser(sub) -> None:
                    help="CPU autocast for our methods (sobelnet*): bf16 is fast on CPUs with AMX / AVX512-BF16")
     p.set_defaults(func=cmd_homography)
 
+    p = bench.add_parser("make-val", help="validation benchmark: HPatches-style sequences from held-out photos")
+    p.add_argument("root", help="the training photo folder (its held-out split is used)")
+    p.add_argument("--out", required=True, help="output folder (HPatches layout + manifest.json)")
+    p.add_argument("--sequences", type=int, default=40, help="one per held-out photo, half viewpoint, half illum.")
+    p.add_argument("--val-fraction", type=float, default=0.05, help="as the training's data.val_fraction")
+    p.add_argument("--seed", type=int, default=0, help="as the training's seed (split and drawn changes)")
+    p.add_argument("--exclude-dirs", default="", help="comma-separated top-level folders of ROOT never used")
+    p.add_argument("--longest", type=int, default=800, help="photos resized to this longest side")
+    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_make_val)
+
     p = bench.add_parser("multiview", help="scenes with cameras.json: pose AUC, F recall, inliers")
     p.add_argument("root")
     common(p, 5000, 3)
     p.add_argument("--max-angle", type=float, default=30.0, help="pairs with relative rotation up to this (deg)")
     p.set_defaults(func=cmd_multiview)
 
-    p = bench.add_parser("speed", help="median time per image, MACs, peak memory")
-    common(p, 2048, 15)
+    p = bench.add_parser("speed", help="median / p90 time per image from an 8-bit image, MACs, peak memory")
+    common(p, 2048, 5)
     p.set_defaults(methods="sobelnet,sobelnet-fast,sobelnet-paper,sift,orb,xfeat")
     p.add_argument("--schedule", default="interleaved", choices=["interleaved", "blocked"],
                    help="interleaved: every (method, part, size) once per round, so ratios see one machine state; "
@@ -201,6 +245,8 @@ def add_bench_parser(sub) -> None:
     p.add_argument("--tune-malloc", action="store_true",
                    help="keep freed memory in the process (kornia_sobelnet.perf.tune_malloc; helps every method)")
     p.add_argument("--sizes", default="640x480,1280x960", help="WxH list")
+    p.add_argument("--load", type=int, default=0,
+                   help="N busy background processes during the run (a machine that is not idle): p50 / p90")
     p.add_argument("--warmup", type=int, default=3)
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--batch", type=int, default=1, help="images per SobelNet call (throughput)")

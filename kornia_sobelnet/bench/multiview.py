@@ -4,8 +4,9 @@ A scene is a folder with ``images/`` and ``cameras.json`` (``name -> {K, R, t, w
 ``x = R X + t``). Every pair whose relative rotation is at most ``max_angle`` degrees is evaluated:
 
 * matches: mutual nearest neighbours + Lowe's ratio test (0.9), the FM-Bench pipeline;
-* **pose**: essential matrix with the known K (OpenCV RANSAC, 1 px) + ``recoverPose``; error = max(rotation
-  error, translation-direction error); AUC at 5 / 10 / 20 degrees (as in SuperGlue);
+* **pose**: essential matrix with the known K (OpenCV RANSAC, 1 px) + ``recoverPose``; of several candidates the
+  one with the most points in front of both cameras (:func:`select_pose`, never the ground truth); error =
+  max(rotation error, translation-direction error); AUC at 5 / 10 / 20 degrees (as in SuperGlue);
 * **F recall**: fundamental matrix (OpenCV RANSAC, 1 px); normalised symmetric geometric distance (NSGD) to the
   true F, FM-Bench style (virtual correspondences on the true epipolar lines, distances divided by the image
   diagonal); recall = share of pairs with NSGD < 0.05;
@@ -28,7 +29,7 @@ from ..io import read_image
 from .extractors import Extractor
 from .matching import ratio_mnn, to_np
 
-__all__ = ["read_scene", "relative_pose", "fundamental_from_poses", "nsgd", "pose_auc", "evaluate_multiview",
+__all__ = ["read_scene", "relative_pose", "select_pose", "pose_error", "fundamental_from_poses", "nsgd", "pose_auc", "evaluate_multiview",
            "summarize_multiview"]
 
 
@@ -122,6 +123,9 @@ def nsgd(f_est: np.ndarray, f_gt: np.ndarray, size0, size1) -> float:
     return float(np.mean(errs)) / diag
 
 
+_trapezoid = getattr(np, "trapezoid", None) or np.trapz  # NumPy 2 renamed trapz
+
+
 def pose_auc(errors: list[float], thresholds=(5.0, 10.0, 20.0)) -> list[float]:
     """Area under the recall-vs-error curve up to each threshold (SuperGlue's definition), in [0, 1]."""
     e = np.sort(np.asarray(errors, float))
@@ -133,8 +137,35 @@ def pose_auc(errors: list[float], thresholds=(5.0, 10.0, 20.0)) -> list[float]:
         i = np.searchsorted(e, t)
         x = np.r_[e[:i], t]
         y = np.r_[recall[:i], recall[i - 1]]
-        aucs.append(float(np.trapezoid(y, x) / t))
+        aucs.append(float(_trapezoid(y, x) / t))
     return aucs
+
+
+def select_pose(e: np.ndarray | None, n0: np.ndarray, n1: np.ndarray, mask: np.ndarray | None
+                ) -> tuple[np.ndarray, np.ndarray] | None:
+    """(R, t) of the essential-matrix candidate with the most points in front of both cameras after
+    ``cv2.recoverPose`` (the choice a user can make, as in SuperGlue's evaluation); None without a candidate.
+
+    ``e`` is what ``cv2.findEssentialMat`` returns (3k x 3: k candidates stacked), ``n0`` / ``n1`` normalised
+    (K^-1) points, ``mask`` its RANSAC inlier mask. The ground truth is not an input: it must not choose the pose.
+    """
+    import cv2
+
+    if e is None or e.ndim != 2 or e.shape[0] < 3 or e.shape[1] != 3:
+        return None
+    best, best_n = None, -1
+    for i in range(0, e.shape[0] - e.shape[0] % 3, 3):
+        n, r, t, _ = cv2.recoverPose(e[i : i + 3], n0, n1, np.eye(3), mask=None if mask is None else mask.copy())
+        if n > best_n:
+            best, best_n = (r, t.ravel()), n
+    return best
+
+
+def pose_error(r: np.ndarray, t: np.ndarray, r_gt: np.ndarray, t_gt: np.ndarray) -> float:
+    """max(rotation error, translation-direction error) in degrees; the direction's sign is ignored (an essential
+    matrix fixes t only up to scale), as in SuperGlue's evaluation."""
+    err_t = vector_angle(t, t_gt)
+    return max(rotation_angle(r @ r_gt.T), min(err_t, 180.0 - err_t))
 
 
 @dataclass
@@ -176,16 +207,9 @@ def _evaluate_pair(f0, f1, a: View, b: View) -> dict:
         n1 = cv2.undistortPoints(p1[:, None], b.K, None)[:, 0]
         thr = 1.0 / np.mean([a.K[0, 0], a.K[1, 1], b.K[0, 0], b.K[1, 1]])
         e, mask = cv2.findEssentialMat(n0, n1, np.eye(3), method=cv2.RANSAC, prob=0.99999, threshold=thr)
-        if e is not None and e.shape[0] >= 3:
-            best = 180.0
-            r_gt, t_gt = relative_pose(a, b)
-            for i in range(0, e.shape[0] - e.shape[0] % 3, 3):
-                _, r, t, _ = cv2.recoverPose(e[i : i + 3], n0, n1, np.eye(3), mask=mask.copy())
-                err_r = rotation_angle(r @ r_gt.T)
-                err_t = vector_angle(t.ravel(), t_gt)
-                err_t = min(err_t, 180.0 - err_t)
-                best = min(best, max(err_r, err_t))
-            res["pose_error"] = best
+        pose = select_pose(e, n0, n1, mask)
+        if pose is not None:
+            res["pose_error"] = pose_error(*pose, *relative_pose(a, b))
     return res
 
 

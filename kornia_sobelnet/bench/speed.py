@@ -1,5 +1,6 @@
-r"""Speed benchmark (Table IV / Sec. V.D): median time per image of SobelNet, DesNet and the whole extraction,
-next to the peers, all in one process, after warm-up, on the same image.
+r"""Speed benchmark (Table IV / Sec. V.D): median and p90 time per image of the whole extraction of every method
+from the same 8-bit RGB image through its public path, plus SobelNet and DesNet alone, all in one process, after
+warm-up.
 
 CPU timings use ``time.perf_counter`` with ``torch.set_num_threads(threads)`` (and OpenCV's thread count set to the
 same); CUDA timings use CUDA events after synchronisation, optionally under fp16 / bf16 autocast.
@@ -14,10 +15,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["SpeedRow", "time_fn", "time_once", "peak_rss_mb", "run_speed"]
+__all__ = ["SpeedRow", "busy_load", "peak_rss_mb", "percentile", "run_speed", "time_fn", "time_once"]
 
 
 @dataclass
@@ -31,6 +33,7 @@ class SpeedRow:
     ratio_to_sift: float | None = None
     gmacs: float | None = None
     peak_mb: float | None = None
+    p90_ms: float | None = None
 
 
 def _reset_peak_rss() -> bool:
@@ -80,31 +83,60 @@ class _Job:
     times: list[float]
 
 
-def _test_image(h: int, w: int) -> torch.Tensor:
-    from ..cli import sample_pair
+def _test_image(h: int, w: int) -> np.ndarray:
+    """The shipped demo image resized to ``h x w``, as 8-bit ``HxWx3`` RGB: what a user holds after reading a file."""
+    from ..factory import sample_pair
     from ..io import read_image
+    from .extractors import to_u8
 
     rgb = read_image(sample_pair()[0])
-    return F.interpolate(rgb[None], size=(h, w), mode="bilinear", align_corners=False)[0].clamp(0, 1)
+    return to_u8(F.interpolate(rgb[None], size=(h, w), mode="bilinear", align_corners=False)[0].clamp(0, 1))
+
+
+@contextlib.contextmanager
+def busy_load(n: int, max_seconds: float = 3600.0):
+    """``n`` background processes that each keep one core busy (a plain Python loop) while the block runs: the
+    "machine that is not idle" of a real-time user. They stop when the block ends (and by themselves after
+    ``max_seconds`` whatever happens)."""
+    import subprocess
+    import sys
+
+    code = f"import time\nend = time.time() + {max_seconds}\nwhile time.time() < end:\n    pass\n"
+    procs = [subprocess.Popen([sys.executable, "-c", code]) for _ in range(max(0, int(n)))]
+    try:
+        if procs:
+            time.sleep(0.5)  # let them reach the loop
+        yield procs
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait()
+
+
+def percentile(values: list[float], q: float) -> float:
+    """The ``q``-th percentile (0..100) with linear interpolation (numpy's default)."""
+    return float(np.percentile(np.asarray(values, float), q))
 
 
 def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: int = 2048, threads: int = 2,
               warmup: int = 3, repeats: int = 10, batch: int = 1, device: str = "cpu", precision: str = "fp32",
-              weights: str | None = None, nms_size: int = 15, skipped: dict | None = None,
-              schedule: str = "interleaved") -> list[SpeedRow]:
-    """Rows of (method, part, size) timings. Methods other than ours (``sobelnet*``) are timed on the whole
-    extraction only.
+              weights: str | None = None, nms_size: int = 5, skipped: dict | None = None,
+              schedule: str = "interleaved", load: int = 0) -> list[SpeedRow]:
+    """Rows of (method, part, size) timings.
+
+    Every method's ``extract`` row starts from the same thing: the 8-bit ``HxWx3`` RGB array of a file, through
+    the method's public extraction path (ours: :meth:`SobelNetDesNet.extract`), every conversion inside the timer.
+    Ours also get network-only rows: ``SobelNet`` and ``DesNet`` on a prepared grey tensor of ``batch`` images
+    (``ms_per_image`` divides by it).
 
     ``schedule="interleaved"`` (default) times every (method, part, size) once per round, ``repeats`` rounds, so
     that all of them see the same machine: a ratio (to SIFT, 1280x960 to 640x480) is not moved by the machine
-    getting slower or faster between two blocks of calls (on the 2-core VM of docs/benchmarks.md, the same code
-    gave 1280x960 / 640x480 ratios 4.08-4.59 measured block after block). ``"blocked"`` times each one
-    ``repeats`` times in a row (caches stay warm with one method's data: faster absolute times). Warm-up calls
-    (and the peak RSS) are per job in both schedules."""
-    from kornia.color import rgb_to_grayscale
-
-    from ..cli import build_feature
+    getting slower or faster between two blocks of calls. ``"blocked"`` times each one ``repeats`` times in a row
+    (caches stay warm with one method's data: faster absolute times). Warm-up calls (and the peak RSS) are per
+    job in both schedules. ``load`` busy processes (:func:`busy_load`) run during warm-up and timing."""
     from ..feature import AUTOCAST_DTYPES
+    from ..ops import to_gray_tensor
     from .extractors import SOBELNET_METHODS, PeerUnavailable, build_extractor
 
     if schedule not in ("interleaved", "blocked"):
@@ -127,55 +159,54 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
         return run
 
     built: dict[str, object] = {}  # one model per method, shared by the sizes
+    for name in methods:
+        if device != "cpu" and name not in SOBELNET_METHODS:
+            skipped[name] = f"peers are timed on the CPU only (asked for {device})"
+            continue
+        try:
+            built[name] = build_extractor(name, num_features, nms_size=nms_size, weights=weights)
+        except PeerUnavailable as e:
+            skipped[name] = str(e)
+            continue
+        if built[name].feature is not None:
+            built[name].feature.to(device)
     jobs: list[_Job] = []
     for h, w in sizes:
         size = f"{w}x{h}"
-        rgb = _test_image(h, w)
-        for name in methods:
-            if name in SOBELNET_METHODS:
-                config, desnet_precision = SOBELNET_METHODS[name]
-                if name not in built:
-                    built[name] = build_feature(weights, num_features, nms_size, device, say=lambda *_: None,
-                                                config=config, desnet_precision=desnet_precision)
-                feat = built[name]
-                gray = rgb_to_grayscale(rgb)[None].to(device).repeat(batch, 1, 1, 1)
-                macs = {"SobelNet": feat.sobelnet.macs(h, w), "DesNet": feat.desnet.macs(h, w)}
-                parts = {
-                    "SobelNet": lambda feat=feat, gray=gray: feat.sobelnet(gray),
-                    "DesNet": lambda feat=feat, gray=gray: feat.descriptor.describe(gray, gray.new_zeros(batch, 1, 2)),
-                    "extract": lambda feat=feat, gray=gray: feat.detect_and_describe(gray),
-                }
-                for part, fn in parts.items():
-                    g = macs.get(part, macs["SobelNet"] + macs["DesNet"]) / 1e9
-                    jobs.append(_Job(SpeedRow(name, part, size, batch, 0.0, 0.0, gmacs=g), in_ctx(fn, True), []))
+        image = _test_image(h, w)
+        for name, ex in built.items():
+            feat = ex.feature
+            macs = None if feat is None else {"SobelNet": feat.sobelnet.macs(h, w), "DesNet": feat.desnet.macs(h, w)}
+            g = None if macs is None else (macs["SobelNet"] + macs["DesNet"]) / 1e9
+            jobs.append(_Job(SpeedRow(name, "extract", size, 1, 0.0, 0.0, gmacs=g),
+                             in_ctx(lambda ex=ex, image=image: ex(image), False), []))
+            if feat is None:
                 continue
-            if device != "cpu" and name in ("sift", "orb"):
-                skipped[name] = f"OpenCV runs on the CPU only (asked for {device})"
-                continue
-            if name not in built:
-                try:
-                    built[name] = build_extractor(name, num_features)
-                except PeerUnavailable as e:
-                    skipped[name] = str(e)
-                    continue
-            img = rgb.to(device) if name not in ("sift", "orb") else rgb
-            jobs.append(_Job(SpeedRow(name, "extract", size, 1, 0.0, 0.0),
-                             in_ctx(lambda ex=built[name], img=img: ex(img), False), []))
-    for job in jobs:  # warm-up, and the peak memory of each job on its own
-        _reset_peak_rss()
-        for _ in range(warmup):
-            job.fn()
-        job.row.peak_mb = peak_rss_mb() if device == "cpu" else None
-    if schedule == "interleaved":
-        for _ in range(repeats):
+            gray = to_gray_tensor(image).to(device).repeat(batch, 1, 1, 1)
+            parts = {
+                "SobelNet": lambda feat=feat, gray=gray: feat.sobelnet(gray),
+                "DesNet": lambda feat=feat, gray=gray: feat.descriptor.describe(gray, gray.new_zeros(batch, 1, 2)),
+            }
+            for part, fn in parts.items():
+                jobs.append(_Job(SpeedRow(name, part, size, batch, 0.0, 0.0, gmacs=macs[part] / 1e9),
+                                 in_ctx(fn, True), []))
+    with busy_load(load):
+        for job in jobs:  # warm-up, and the peak memory of each job on its own
+            _reset_peak_rss()
+            for _ in range(warmup):
+                job.fn()
+            job.row.peak_mb = peak_rss_mb() if device == "cpu" else None
+        if schedule == "interleaved":
+            for _ in range(repeats):
+                for job in jobs:
+                    job.times.append(time_once(job.fn, device))
+        else:
             for job in jobs:
-                job.times.append(time_once(job.fn, device))
-    else:
-        for job in jobs:
-            job.times = [time_once(job.fn, device) for _ in range(repeats)]
+                job.times = [time_once(job.fn, device) for _ in range(repeats)]
     rows = []
     for job in jobs:
         job.row.median_ms = statistics.median(job.times)
+        job.row.p90_ms = percentile(job.times, 90)
         job.row.ms_per_image = job.row.median_ms / job.row.batch
         rows.append(job.row)
     for size in {r.size for r in rows}:

@@ -6,10 +6,11 @@ import warnings
 from typing import Any
 
 import pytorch_lightning as pl
-import torch
 from torch.utils.data import DataLoader
 
-from .dataset import HomographicPairs, list_images, sample_images_root
+from ..errors import DataError
+from ..io import read_image
+from .dataset import HomographicPairs, list_images, sample_images_root, split_files
 from .homographic import PairConfig
 
 __all__ = ["PairDataModule"]
@@ -27,6 +28,8 @@ class PairDataModule(pl.LightningDataModule):
         train_length: training items per epoch (None: one per training file).
         batch_size, num_workers: DataLoader settings.
         seed: split and validation-pair seed.
+        require_root: refuse ``root=None`` (``data=folder`` / ``data=coco`` set it: without it they would quietly
+            train on the shipped sample photos).
         transform: overrides of :class:`~kornia_sobelnet.data.homographic.PairConfig` (perspective, rotation,
             scale, brightness, contrast, hue).
     """
@@ -34,8 +37,11 @@ class PairDataModule(pl.LightningDataModule):
     def __init__(self, root: str | None = None, crop: tuple[int, int] = (240, 320), min_size: int = 0,
                  val_fraction: float = 0.1, val_pairs: int = 32, train_length: int | None = None,
                  batch_size: int = 4, num_workers: int = 0, seed: int = 0,
-                 transform: dict[str, Any] | None = None) -> None:
+                 transform: dict[str, Any] | None = None, require_root: bool = False) -> None:
         super().__init__()
+        if require_root and not root:
+            raise DataError("this data config needs a photo folder: add data.root=/path/to/photos "
+                            "(data=samples trains on the photos shipped with the package)")
         self.root = root
         self.crop = tuple(crop)
         self.min_size = min_size
@@ -53,19 +59,25 @@ class PairDataModule(pl.LightningDataModule):
 
     def setup(self, stage: str | None = None) -> None:
         files = list_images(self.root or sample_images_root())
-        perm = torch.randperm(len(files), generator=torch.Generator().manual_seed(self.seed)).tolist()
-        files = [files[i] for i in perm]
-        n_val = max(1, round(len(files) * self.val_fraction))
-        if len(files) <= n_val:
+        train_files, val_files = split_files(files, self.val_fraction, self.seed)
+        if train_files is val_files:
             warnings.warn(f"only {len(files)} image(s): validation uses the training images", stacklevel=2)
-            train_files, val_files = files, files
-        else:
-            train_files, val_files = files[n_val:], files[:n_val]
         self.train_files, self.val_files = train_files, val_files
+        for name, split in (("validation", val_files), ("training", train_files)):
+            if not any(self._usable(p) for p in split):
+                raise DataError(f"no usable {name} image among the {len(split)} {name} files of "
+                                f"{self.root or sample_images_root()} (all unreadable or with a side below "
+                                f"data.min_size={self.min_size}): lower data.min_size or add photos")
         self.train_set = HomographicPairs(train_files, self.crop, self.min_size, self.pair_cfg, seed=None,
                                           length=self.train_length)
         self.val_set = HomographicPairs(val_files, self.crop, self.min_size, self.pair_cfg, seed=self.seed,
                                         length=self.val_pairs)
+
+    def _usable(self, path) -> bool:
+        try:
+            return min(read_image(path).shape[-2:]) >= self.min_size
+        except (ValueError, OSError):
+            return False
 
     def train_dataloader(self) -> DataLoader:
         return DataLoader(self.train_set, batch_size=self.batch_size, shuffle=True, num_workers=self.num_workers,

@@ -13,7 +13,7 @@ from torch.utils.data import Dataset
 from ..io import IMAGE_SUFFIXES, read_image
 from .homographic import PairConfig, make_pair
 
-__all__ = ["list_images", "sample_images_root", "HomographicPairs"]
+__all__ = ["list_images", "sample_images_root", "split_files", "HomographicPairs"]
 
 
 def sample_images_root() -> Path:
@@ -30,6 +30,19 @@ def list_images(root: str | Path) -> list[Path]:
     if not files:
         raise FileNotFoundError(f"no images ({', '.join(IMAGE_SUFFIXES)}) found under {root}")
     return files
+
+
+def split_files(files: list[Path], val_fraction: float, seed: int) -> tuple[list[Path], list[Path]]:
+    """(training files, held-out files): a seeded permutation, the first ``round(n * val_fraction)`` (at least one)
+    held out. The one split rule of the project: the training stages validate on the held-out files and
+    ``kornia-sobelnet bench make-val`` builds the validation benchmark from them, so training never sees it.
+    With a single file both lists hold it."""
+    perm = torch.randperm(len(files), generator=torch.Generator().manual_seed(seed)).tolist()
+    files = [files[i] for i in perm]
+    n_val = max(1, round(len(files) * val_fraction))
+    if len(files) <= n_val:
+        return files, files
+    return files[n_val:], files[:n_val]
 
 
 class HomographicPairs(Dataset):

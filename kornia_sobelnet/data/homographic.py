@@ -12,9 +12,10 @@ from dataclasses import dataclass
 import torch
 from kornia.color import rgb_to_grayscale
 from kornia.enhance import adjust_brightness, adjust_contrast, adjust_hue
+from kornia.filters import gaussian_blur2d
 from kornia.geometry.transform import get_perspective_transform, warp_perspective
 
-__all__ = ["PairConfig", "sample_homography", "photometric", "make_pair"]
+__all__ = ["PairConfig", "blur_and_noise", "make_pair", "photometric", "sample_homography"]
 
 
 @dataclass
@@ -27,6 +28,9 @@ class PairConfig:
     brightness: float = 0.2  # additive, uniform in [-b, b]
     contrast: tuple[float, float] = (0.7, 1.3)
     hue: float = 0.1  # radians * (1/pi): factor in [-hue*pi, hue*pi]
+    gamma: float = 1.0  # gamma in [1/gamma, gamma] (log-uniform); 1 disables
+    blur: float = 0.0  # Gaussian blur sigma uniform in [0, blur] px (none below 0.3); 0 disables
+    noise: float = 0.0  # Gaussian noise sigma uniform in [0, noise] (image in [0, 1]); 0 disables
 
 
 def _u(g: torch.Generator, lo: float, hi: float) -> float:
@@ -53,13 +57,29 @@ def sample_homography(h: int, w: int, cfg: PairConfig, g: torch.Generator) -> to
     return hm / hm[2, 2]
 
 
+def blur_and_noise(x: torch.Tensor, blur_sigma: float, noise_sigma: float, g: torch.Generator) -> torch.Tensor:
+    """Gaussian blur (skipped below sigma 0.3) then additive Gaussian noise drawn from ``g``, of (C, H, W)."""
+    if blur_sigma >= 0.3:
+        k = 2 * math.ceil(3 * blur_sigma) + 1
+        x = gaussian_blur2d(x[None], (k, k), (blur_sigma, blur_sigma), border_type="reflect")[0]
+    if noise_sigma > 0:
+        x = x + noise_sigma * torch.randn(x.shape, generator=g)
+    return x
+
+
 def photometric(rgb: torch.Tensor, cfg: PairConfig, g: torch.Generator) -> torch.Tensor:
-    """Random contrast, brightness and hue change of an RGB (3, H, W) image in [0, 1]."""
+    """Random contrast, brightness and hue change of an RGB (3, H, W) image in [0, 1], then (where enabled in
+    ``cfg``) gamma, blur and noise."""
     x = adjust_contrast(rgb[None], _u(g, *cfg.contrast))
     x = adjust_brightness(x, _u(g, -cfg.brightness, cfg.brightness))
     if cfg.hue > 0:
         x = adjust_hue(x, _u(g, -cfg.hue, cfg.hue) * math.pi)
-    return x[0].clamp(0, 1)
+    x = x[0].clamp(0, 1)
+    if cfg.gamma > 1:
+        x = x ** math.exp(_u(g, -1, 1) * math.log(cfg.gamma))
+    if cfg.blur > 0 or cfg.noise > 0:
+        x = blur_and_noise(x, _u(g, 0, cfg.blur), _u(g, 0, cfg.noise), g).clamp(0, 1)
+    return x
 
 
 def make_pair(rgb: torch.Tensor, cfg: PairConfig, g: torch.Generator) -> dict[str, torch.Tensor]:

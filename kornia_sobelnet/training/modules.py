@@ -74,7 +74,7 @@ class DetectorModule(_Stage):
                  teacher: SobelNet | None = None, gaussian_weight: float = 1.0, distill_weight: float = 1.0) -> None:
         super().__init__(optimizer, scheduler)
         self.save_hyperparameters(ignore=["net", "optimizer", "scheduler", "teacher"], logger=False)
-        self.net = net
+        self.net = net.train()  # a warm-started (pretrained) net arrives in eval mode
         self.loss_conf = dict(loss or {})
         if "radii" in self.loss_conf:
             self.loss_conf["radii"] = tuple(self.loss_conf["radii"])
@@ -103,7 +103,7 @@ class DetectorModule(_Stage):
         if self.gaussian_weight > 0:
             gl = multiscale_gaussian_loss(s0, s1, batch["H"], batch["image0"], batch["image1"],
                                           valid0=batch["valid0"], valid1=batch["valid1"], **self.loss_conf)
-            self.log(f"{stage}/gaussian", gl, batch_size=bs)
+            self.log(f"{stage}/gaussian", gl, batch_size=bs, sync_dist=stage == "val")
             loss = loss + self.gaussian_weight * gl
         if self.distill_weight > 0:
             with torch.no_grad():
@@ -111,7 +111,7 @@ class DetectorModule(_Stage):
             act = self.net.activate
             dl = 0.5 * (score_distillation_loss(x0, t0, act, batch["valid0"])
                         + score_distillation_loss(x1, t1, act, batch["valid1"]))
-            self.log(f"{stage}/distill", dl, batch_size=bs)
+            self.log(f"{stage}/distill", dl, batch_size=bs, sync_dist=stage == "val")
             loss = loss + self.distill_weight * dl
         return s0, s1, loss
 
@@ -130,9 +130,9 @@ class DetectorModule(_Stage):
             reps.append(rep)
             nums.append(n)
         bs = s0.shape[0]
-        self.log("val/loss", loss, batch_size=bs)
-        self.log("val/rep", sum(reps) / bs, prog_bar=True, batch_size=bs)
-        self.log("val/kpts", sum(nums) / bs, batch_size=bs)
+        self.log("val/loss", loss, batch_size=bs, sync_dist=True)
+        self.log("val/rep", sum(reps) / bs, prog_bar=True, batch_size=bs, sync_dist=True)
+        self.log("val/kpts", sum(nums) / bs, batch_size=bs, sync_dist=True)
 
 
 class DescriptorModule(_Stage):
@@ -153,7 +153,7 @@ class DescriptorModule(_Stage):
                  loss: dict[str, Any] | None = None, val: dict[str, Any] | None = None) -> None:
         super().__init__(optimizer, scheduler)
         self.save_hyperparameters(ignore=["net", "detector", "optimizer", "scheduler"], logger=False)
-        self.net = net
+        self.net = net.train()  # a warm-started (pretrained) net arrives in eval mode
         if detector is None:
             warnings.warn("no trained SobelNet given (detector_weights=PATH): keypoint candidates come from a "
                           "RANDOM SobelNet", stacklevel=2)
@@ -206,5 +206,5 @@ class DescriptorModule(_Stage):
             err = match_errors(p0, p1, pairs, batch["H"][b], _size(s1))
             mmas.append(float((err <= self.val_conf["threshold"]).float().mean()) if err.numel() else 0.0)
         bs = s0.shape[0]
-        self.log("val/loss", loss, batch_size=bs)
-        self.log("val/mma3", sum(mmas) / bs, prog_bar=True, batch_size=bs)
+        self.log("val/loss", loss, batch_size=bs, sync_dist=True)
+        self.log("val/mma3", sum(mmas) / bs, prog_bar=True, batch_size=bs, sync_dist=True)

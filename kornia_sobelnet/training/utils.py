@@ -2,12 +2,14 @@ r"""Small helpers that the Hydra configs point at (``_target_``) and that ``trai
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
+from ..errors import InvalidCheckpointError
 from ..sobelnet import SobelNet
 from ..weights import config_weights_name, packaged_weights
 
-__all__ = ["load_sobelnet", "load_teacher", "resolve_ckpt_path"]
+__all__ = ["check_checkpoint", "load_sobelnet", "load_teacher", "resolve_ckpt_path"]
 
 
 def load_sobelnet(path: str | None = None, config: str = "paper") -> SobelNet | None:
@@ -36,11 +38,25 @@ def resolve_ckpt_path(ckpt_path: str | None, output_dir: str | Path) -> str | No
     if ckpt_path in (None, "", "null", "none"):
         return None
     if ckpt_path == "auto":
-        return str(last) if last.is_file() else None
+        return check_checkpoint(last) if last.is_file() else None
     if ckpt_path == "last":
         if not last.is_file():
             raise FileNotFoundError(f"ckpt_path=last but {last} does not exist (use ckpt_path=auto or a path)")
-        return str(last)
+        return check_checkpoint(last)
     if not Path(ckpt_path).is_file():
         raise FileNotFoundError(f"checkpoint not found: {ckpt_path}")
-    return str(ckpt_path)
+    return check_checkpoint(ckpt_path)
+
+
+def check_checkpoint(path: str | Path) -> str:
+    """``path`` if it is a complete ``torch.save`` archive (every member's CRC checked, nothing unpickled), else
+    :class:`~kornia_sobelnet.errors.InvalidCheckpointError` naming it."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            bad = z.testzip()
+    except (zipfile.BadZipFile, OSError, EOFError) as e:
+        bad = str(e) or type(e).__name__
+    if bad is not None:
+        raise InvalidCheckpointError(f"{path} is truncated or corrupt ({bad}); delete it to restart, or resume from "
+                                     "another checkpoint with ckpt_path=PATH")
+    return str(path)

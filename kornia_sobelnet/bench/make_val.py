@@ -1,0 +1,186 @@
+r"""The validation benchmark: HPatches-style sequences made with kornia from photos the training never sees.
+
+``kornia-sobelnet bench make-val ROOT --out DIR`` takes the held-out split of the photo folder ``ROOT`` (the
+same :func:`~kornia_sobelnet.data.dataset.split_files` rule, fraction and seed as ``python train.py
+data=folder data.root=ROOT``, so a training run on ``ROOT`` with those settings never sees these photos) and
+writes, per photo, one sequence in the HPatches folder layout that ``bench homography`` reads:
+
+* ``v_<folder>_<photo>`` (viewpoint, even-numbered photos): ``1.png`` is a window of the photo, ``k.png``
+  (k = 2..6) another window of it seen through a homography with in-plane rotation up to
+  ``max_rotation`` degrees, scale change up to ``max_scale`` (zoom in or out), perspective and translation,
+  harder with k; every target pixel comes from inside the photo (no black borders: a homography whose window
+  leaves the photo is drawn again, milder);
+* ``i_<folder>_<photo>`` (illumination, odd-numbered photos): the same window under gamma, contrast and
+  brightness changes, Gaussian blur and Gaussian noise, stronger with k; ``H_1_k`` is the identity.
+
+``H_1_k`` maps pixels of ``1.png`` to ``k.png`` (origin at the centre of the top-left pixel, as HPatches).
+Everything is drawn from ``torch.Generator`` seeded by (seed, sequence index): the same command writes the same
+files. ``manifest.json`` records the source photos and every drawn parameter. This is the split on which
+settings and checkpoints are chosen; ``../shared/data/homography`` and ``../shared/data/multiview`` are test sets.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from kornia.geometry.transform import get_perspective_transform, warp_perspective
+
+from ..data.dataset import list_images, split_files
+from ..data.homographic import blur_and_noise
+from ..io import read_image, write_rgb
+
+__all__ = ["make_validation_set", "viewpoint_homography", "illumination_change"]
+
+#: difficulty of target k (2..6) in (0, 1]
+_DIFFICULTY = {k: (k - 1) / 5.0 for k in range(2, 7)}
+
+
+def _u(g: torch.Generator, lo: float = 0.0, hi: float = 1.0) -> float:
+    return float(lo + (hi - lo) * torch.rand((), generator=g))
+
+
+def _sign(g: torch.Generator) -> float:
+    return 1.0 if torch.rand((), generator=g) < 0.5 else -1.0
+
+
+def _corners(w: int, h: int) -> torch.Tensor:
+    return torch.tensor([[0.0, 0.0], [w - 1.0, 0.0], [w - 1.0, h - 1.0], [0.0, h - 1.0]], dtype=torch.float64)
+
+
+def viewpoint_homography(src_size: tuple[int, int], out_size: tuple[int, int], difficulty: float,
+                         g: torch.Generator, max_rotation: float = 30.0, max_scale: float = 2.0,
+                         perspective: float = 0.12, tries: int = 400) -> tuple[torch.Tensor, dict]:
+    r"""(3, 3) float64 homography taking target pixels (an ``out_size`` = (W, H) image) into the source photo
+    (``src_size`` = (W, H)), with all four target corners inside the photo, and the drawn parameters.
+
+    Rotation ``±U(0.5, 1) * difficulty * max_rotation`` degrees, scale ``max_scale ** (±U(0.5, 1) * difficulty)``
+    (> 1 zooms in), corners moved by up to ``perspective * difficulty`` of the window size, a random shift of
+    the window centre. A draw whose window leaves the photo is drawn again; every 50 failed draws the ranges
+    shrink by 10 %.
+    """
+    sw, sh = src_size
+    ow, oh = out_size
+    c_out = torch.tensor([(ow - 1) / 2.0, (oh - 1) / 2.0], dtype=torch.float64)
+    c_src = torch.tensor([(sw - 1) / 2.0, (sh - 1) / 2.0], dtype=torch.float64)
+    tgt = _corners(ow, oh)
+    shrink = 1.0
+    for i in range(tries):
+        if i and i % 50 == 0:
+            shrink *= 0.9
+        d = difficulty * shrink
+        theta = math.radians(_sign(g) * _u(g, 0.5, 1.0) * d * max_rotation)
+        scale = max_scale ** (_sign(g) * _u(g, 0.5, 1.0) * d)
+        rot = torch.tensor([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]],
+                           dtype=torch.float64)
+        jitter = torch.tensor([[_u(g, -1, 1) * ow, _u(g, -1, 1) * oh] for _ in range(4)],
+                              dtype=torch.float64) * perspective * d
+        shift = torch.tensor([_u(g, -1, 1) * sw, _u(g, -1, 1) * sh], dtype=torch.float64) * 0.15
+        q = c_src + shift + ((tgt - c_out + jitter) @ rot.T) / scale
+        if bool(((q[:, 0] >= 1) & (q[:, 0] <= sw - 2) & (q[:, 1] >= 1) & (q[:, 1] <= sh - 2)).all()):
+            h = get_perspective_transform(tgt[None].float(), q[None].float())[0].double()
+            return h / h[2, 2], {"rotation_deg": math.degrees(theta), "scale": scale, "shrink": shrink}
+    raise ValueError(f"could not fit a {ow}x{oh} window into a {sw}x{sh} photo after {tries} draws")
+
+
+def illumination_change(rgb: torch.Tensor, difficulty: float, g: torch.Generator) -> tuple[torch.Tensor, dict]:
+    r"""An RGB (3, H, W) image in [0, 1] under a random illumination / sensor change, and its parameters.
+
+    Gamma ``2.2 ** (±U(0.5, 1) d)``, contrast about the mean ``1.8 ** (±U(0.5, 1) d)``, brightness
+    ``±0.1 U d``, Gaussian blur sigma ``U * 1.5 d`` (none below 0.3) and Gaussian noise sigma ``U * 0.03 d``;
+    ``d`` = difficulty.
+    """
+    gamma = 2.2 ** (_sign(g) * _u(g, 0.5, 1.0) * difficulty)
+    contrast = 1.8 ** (_sign(g) * _u(g, 0.5, 1.0) * difficulty)
+    bright = _sign(g) * _u(g) * 0.1 * difficulty
+    blur = _u(g) * 1.5 * difficulty
+    noise = _u(g) * 0.03 * difficulty
+    x = rgb.clamp(0, 1) ** gamma
+    x = (x - x.mean()) * contrast + x.mean() + bright
+    x = blur_and_noise(x, blur, noise, g)
+    params = {"gamma": gamma, "contrast": contrast, "brightness": bright, "blur_sigma": blur if blur >= 0.3 else 0.0,
+              "noise_sigma": noise}
+    return x.clamp(0, 1), params
+
+
+def _source(path: Path, longest: int) -> torch.Tensor:
+    rgb = read_image(path)
+    h, w = rgb.shape[-2:]
+    f = longest / max(h, w)
+    size = (max(1, round(h * f)), max(1, round(w * f)))
+    return F.interpolate(rgb[None], size=size, mode="bilinear", align_corners=False, antialias=f < 1)[0].clamp(0, 1)
+
+
+def make_validation_set(root: str | Path, out: str | Path, sequences: int = 40, val_fraction: float = 0.05,
+                        seed: int = 0, exclude_dirs: tuple[str, ...] = (), longest: int = 800,
+                        window: float = 0.6, min_side: int = 300, overwrite: bool = False,
+                        progress: bool = True) -> dict:
+    r"""Write the validation benchmark (see the module docstring) and return its manifest.
+
+    Args:
+        root: the training photo folder (searched recursively).
+        out: output folder; must not exist or be empty unless ``overwrite``.
+        sequences: how many sequences (half viewpoint, half illumination), one per held-out photo.
+        val_fraction, seed: the split of ``root`` (the training config's ``data.val_fraction`` / ``seed``).
+        exclude_dirs: top-level folders of ``root`` never used (e.g. ones that earlier weights trained on).
+        longest: the photo is resized so that its longest side is this many pixels.
+        window: the reference image is the central ``window`` share of the resized photo (each side).
+        min_side: held-out photos whose shorter side (before resizing) is smaller are skipped.
+    """
+    from tqdm import tqdm
+
+    root, out = Path(root), Path(out)
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise FileExistsError(f"{out} exists and is not empty: pass --overwrite to replace it")
+    _, held = split_files(list_images(root), val_fraction, seed)
+    skip = set(exclude_dirs)
+    chosen = []
+    for p in held:
+        rel = p.relative_to(root)
+        if rel.parts[0] in skip and len(rel.parts) > 1:
+            continue
+        h, w = read_image(p).shape[-2:]
+        if min(h, w) >= min_side:
+            chosen.append(p)
+        if len(chosen) == sequences:
+            break
+    if not chosen:
+        raise ValueError(f"no held-out photo of {root} qualifies (val_fraction {val_fraction}, "
+                         f"excluded {sorted(skip)}, min side {min_side})")
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = {"root": str(root), "val_fraction": val_fraction, "seed": seed, "exclude_dirs": sorted(skip),
+                "held_out": len(held), "longest": longest, "window": window, "sequences": []}
+    for i, path in enumerate(tqdm(chosen, desc="make-val", unit="seq", disable=not progress)):
+        g = torch.Generator().manual_seed(seed * 1_000_003 + i)
+        src = _source(path, longest)
+        sh, sw = src.shape[-2:]
+        oh, ow = round(window * sh), round(window * sw)
+        y0, x0 = (sh - oh) // 2, (sw - ow) // 2
+        ref = src[:, y0 : y0 + oh, x0 : x0 + ow]
+        kind = "v" if i % 2 == 0 else "i"
+        rel = path.relative_to(root)
+        name = f"{kind}_{'_'.join(rel.parts[:-1] + (path.stem,))}".replace(" ", "_")
+        seq = out / name
+        seq.mkdir(parents=True, exist_ok=True)
+        write_rgb(seq / "1.png", ref)
+        entry = {"name": name, "source": str(rel), "size": [ow, oh], "targets": {}}
+        h_src_ref = torch.tensor([[1.0, 0, x0], [0, 1.0, y0], [0, 0, 1.0]], dtype=torch.float64)
+        for k, d in _DIFFICULTY.items():
+            if kind == "v":
+                h_src_tgt, params = viewpoint_homography((sw, sh), (ow, oh), d, g)
+                h_tgt_src = torch.linalg.inv(h_src_tgt)
+                img = warp_perspective(src[None], h_tgt_src[None].float(), (oh, ow), align_corners=True)[0]
+                h_1k = h_tgt_src @ h_src_ref
+            else:
+                img, params = illumination_change(ref, d, g)
+                h_1k = torch.eye(3, dtype=torch.float64)
+            write_rgb(seq / f"{k}.png", img.clamp(0, 1))
+            (seq / f"H_1_{k}").write_text("\n".join(" ".join(f"{v:.10g}" for v in row)
+                                                     for row in (h_1k / h_1k[2, 2]).tolist()) + "\n")
+            entry["targets"][str(k)] = params
+        manifest["sequences"].append(entry)
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    return manifest

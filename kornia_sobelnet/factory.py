@@ -1,0 +1,79 @@
+r"""Options → a ready :class:`~kornia_sobelnet.feature.SobelNetDesNet`, and the shipped demo pair.
+
+Below both the command line (:mod:`kornia_sobelnet.cli`) and the benchmarks (:mod:`kornia_sobelnet.bench`), so
+that neither imports the other: imports flow ops → models → feature → factory → bench → cli.
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+from pathlib import Path
+
+import torch
+
+from .feature import DEFAULT_CONFIG, SobelNetDesNet
+from .sobelnet import SobelNet
+
+__all__ = ["build_feature", "check_device", "sample_pair"]
+
+
+def check_device(device: str) -> torch.device:
+    """``torch.device(device)``, or a ValueError that says what is wrong (unknown name, no CUDA / MPS here)."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise ValueError(f"unknown device {device!r}: use cpu, cuda, cuda:N or mps") from None
+    if dev.type == "cuda":
+        if not torch.backends.cuda.is_built():
+            raise ValueError(f"--device {device}: this torch {torch.__version__} is a CPU-only build; use --device cpu")
+        if not torch.cuda.is_available() or (dev.index or 0) >= torch.cuda.device_count():
+            raise ValueError(f"--device {device}: no such CUDA GPU is visible here; use --device cpu")
+    elif dev.type == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(f"--device {device}: MPS is not available here; use --device cpu")
+    elif dev.type not in ("cpu", "cuda", "mps"):
+        raise ValueError(f"--device {device}: not supported; use cpu, cuda or mps")
+    return dev
+
+
+def sample_pair() -> tuple[Path, Path, Path]:
+    """The shipped demo pair (HPatches v_graffiti 1 and 3 at 640x512) and its ground-truth homography file."""
+    root = Path(str(importlib.resources.files("kornia_sobelnet").joinpath("assets")))
+    return root / "graffiti_1.jpg", root / "graffiti_3.jpg", root / "graffiti_H_1_3.txt"
+
+
+def build_feature(weights: str | None, max_keypoints: int, nms_size: int, device: str, say=print,
+                  config: str | None = None, desnet_precision: str = "auto", untrained: int | None = None,
+                  threads: str | None = "auto") -> SobelNetDesNet:
+    """The extractor a command uses: ``--weights`` folder, else packaged weights of ``config`` (default:
+    :data:`~kornia_sobelnet.feature.DEFAULT_CONFIG`), else random (and says so).
+
+    ``untrained=seed`` builds the same architecture with a randomly initialised **SobelNet** (seeded) and the
+    packaged DesNet: the baseline that shows what the detector's training adds (``bench ... sobelnet-untrained``).
+    """
+    config = config or DEFAULT_CONFIG
+    check_device(device)
+    kw = {"num_features": max_keypoints, "nms_size": nms_size, "config": config, "desnet_precision": desnet_precision,
+          "threads": threads}
+    if untrained is not None:
+        feat = SobelNetDesNet(pretrained=SobelNetDesNet.has_packaged_weights(config), **kw)
+        torch.manual_seed(untrained)
+        feat.sobelnet.load_state_dict(SobelNet(pretrained=False, config=config).state_dict())
+        say(f"Using an UNTRAINED SobelNet (seed {untrained}) with the packaged DesNet ({config} configuration)")
+    elif weights:
+        feat = SobelNetDesNet.from_pretrained(weights, **kw)
+        folder = Path(weights)
+        missing = [n for n in ("sobelnet.pth", "desnet.pth") if not (folder / n).is_file()]
+        if missing:
+            say(f"Using {', '.join(n for n in ('sobelnet.pth', 'desnet.pth') if n not in missing)} from {weights}; "
+                f"{missing[0]} is not there: that network uses the packaged weights ({config} configuration)")
+        else:
+            say(f"Using weights from {weights}")
+    elif SobelNetDesNet.has_packaged_weights(config):
+        feat = SobelNetDesNet(pretrained=True, **kw)
+        say(f"Using the packaged trained SobelNet + DesNet weights ({config} configuration)")
+    else:
+        torch.manual_seed(0)
+        feat = SobelNetDesNet(pretrained=False, **kw)
+        say("WARNING: no trained weights are packaged: using RANDOMLY INITIALISED SobelNet + DesNet "
+            "(train them with `python train.py stage=detector` then `stage=descriptor`, or pass --weights DIR)")
+    return feat.to(device).eval()

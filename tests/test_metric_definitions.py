@@ -1,0 +1,127 @@
+"""Each benchmark metric pinned by a case small enough to work out by hand (the arithmetic is in the comments),
+so that a refactor cannot silently change a definition (docs/benchmarks.md states them)."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from kornia_sobelnet.bench.extractors import Features
+from kornia_sobelnet.bench.homography import PairResult, evaluate_pair, summarize
+from kornia_sobelnet.bench.multiview import (
+    MultiviewResult,
+    epipolar_distance,
+    pose_auc,
+    pose_error,
+    select_pose,
+    summarize_multiview,
+)
+from kornia_sobelnet.metrics import corner_error, repeatability
+
+SIZE = (200, 100)  # (W, H) of both images
+H_SHIFT = torch.tensor([[1.0, 0.0, 5.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # x1 = x0 + 5
+
+# image 0: four points inside the shared view and (198, 50), which lands at x = 203 > 199.5: outside image 1
+KP0 = torch.tensor([[10.0, 10], [50, 50], [100, 20], [30, 80], [198, 50]])
+# image 1: the first three at 0 / 2 / 4.5 px from the warped image-0 points, (2, 60) maps back to x = -3
+# (outside image 0), (150, 90) is a keypoint with no partner
+KP1 = torch.tensor([[15.0, 10], [57, 50], [105, 24.5], [2, 60], [150, 90]])
+
+
+def test_repeatability_by_hand():
+    # in the shared view: 4 points each (n = min(4, 4) = 4); mutual nearest warped pairs at 0, 2 and 4.5 px;
+    # (35, 80) has (57, 50) as nearest (37.2 px) but (57, 50) prefers (55, 50): not mutual
+    assert repeatability(KP0, KP1, H_SHIFT, SIZE, SIZE, 1.0) == (0.25, 4)  # only the 0 px pair
+    assert repeatability(KP0, KP1, H_SHIFT, SIZE, SIZE, 3.0) == (0.5, 4)  # 0 and 2 px
+    assert repeatability(KP0, KP1, H_SHIFT, SIZE, SIZE, 5.0) == (0.75, 4)  # 0, 2 and 4.5 px
+
+
+def _one_hot(idx):
+    return torch.nn.functional.one_hot(torch.tensor(idx), 10).float()
+
+
+def test_matching_score_and_mma_by_hand():
+    pytest.importorskip("cv2")  # evaluate_pair also fits a RANSAC homography
+    # descriptors decide the matches: in view, 0<->0 (0 px), 1<->1 (2 px), 2<->2 (4.5 px), 3<->4 (115.4 px);
+    # the two points outside the shared view share a descriptor (9) but are dropped before matching
+    f0 = Features(KP0, _one_hot([0, 1, 2, 3, 9]), torch.ones(5))
+    f1 = Features(KP1, _one_hot([0, 1, 2, 9, 3]), torch.ones(5))
+    r = evaluate_pair(f0, f1, H_SHIFT, SIZE, SIZE)
+    assert r["kpts"] == 4 and r["matches"] == 4
+    # MMA@k = correct matches / all 4 matches: @1 1/4, @2..@4 2/4, @5..@10 3/4 (115.4 px is never correct)
+    assert r["mma"] == [0.25, 0.5, 0.5, 0.5, 0.75, 0.75, 0.75, 0.75, 0.75, 0.75]
+    # M.S = matches correct at 5 px / min(keypoints in the shared view) = 3 / 4
+    assert r["ms"] == 0.75
+    assert r["rep"] == 0.5
+
+
+def test_homography_accuracy_by_hand():
+    # a fit off by (3, 4) px everywhere: every corner is 5 px away
+    h_est = torch.tensor([[1.0, 0, 3], [0, 1, 4], [0, 0, 1]])
+    assert float(corner_error(h_est, torch.eye(3), 640, 480)) == pytest.approx(5.0)
+    # H@k = share of pairs whose corner error is <= k px (a failed fit counts as inf)
+    rs = [PairResult("m", "v_s", "v", f"1-{i}", 0.0, 0.0, [0.0] * 10, h_error=e)
+          for i, e in enumerate([0.5, 2.0, 4.0, math.inf])]
+    s = summarize(rs)["m"]["all"]
+    assert (s["h1"], s["h3"], s["h5"]) == (25.0, 50.0, 75.0)
+
+
+def test_summary_averages_pairs():
+    # table numbers are per-pair means, in percent: MMA@3 of (1/2, 1) -> 75 %, Rep (0.2, 0.4) -> 30 %
+    rs = [PairResult("m", "i_s", "i", "1-2", 0.2, 0.1, [0.0, 0.0, 0.5] + [1.0] * 7),
+          PairResult("m", "v_s", "v", "1-2", 0.4, 0.3, [0.0, 0.0, 1.0] + [1.0] * 7)]
+    s = summarize(rs)["m"]
+    assert s["all"]["mma3"] == pytest.approx(75.0) and s["all"]["rep"] == pytest.approx(30.0)
+    assert s["all"]["ms"] == pytest.approx(20.0) and s["i"]["mma3"] == pytest.approx(50.0)
+
+
+def test_pose_auc_by_hand():
+    # recall steps: (0, 0) (1, .25) (4, .5) (8, .75) (30, 1); the curve is held flat to the threshold
+    # @5:  [.125 + 1.125 + .5] / 5 = .35
+    # @10: [.125 + 1.125 + (.5 + .75) / 2 * 4 + .75 * 2] / 10 = .525
+    # @20: [.125 + 1.125 + 2.5 + .75 * 12] / 20 = .6375
+    assert pose_auc([8.0, 1.0, 30.0, 4.0]) == pytest.approx([0.35, 0.525, 0.6375])
+
+
+def test_pose_error_by_hand():
+    r_gt, t_gt = np.eye(3), np.array([1.0, 0, 0])
+    a = math.radians(3.0)
+    r = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+    # rotation off by 3 deg, translation direction off by 4 deg: the error is the larger, 4 deg
+    t = np.array([math.cos(math.radians(4.0)), math.sin(math.radians(4.0)), 0])
+    assert pose_error(r, t, r_gt, t_gt) == pytest.approx(4.0)
+    # the translation's sign is not observable from E: -t is the same direction (error 4, not 176)
+    assert pose_error(r, -t, r_gt, t_gt) == pytest.approx(4.0)
+
+
+def test_f_recall_by_hand():
+    # F-recall = share of pairs with NSGD < 0.05 (strict): 0.01 and 0.049 pass, 0.05 and inf do not -> 50 %
+    rs = [MultiviewResult("m", "s", f"p{i}", 10, 5, 0.5, 0.5, 1.0, v, 100.0)
+          for i, v in enumerate([0.01, 0.049, 0.05, math.inf])]
+    assert summarize_multiview(rs)["m"]["all"]["f_recall"] == 50.0
+
+
+def test_epipolar_distance_by_hand():
+    # a sideways camera motion: epipolar lines are the image rows, F = [t]_x with t = (1, 0, 0)
+    f = np.array([[0.0, 0, 0], [0, 0, -1], [0, 1, 0]])
+    p0 = np.array([[10.0, 20.0], [5.0, 7.0]])
+    p1 = np.array([[40.0, 23.0], [9.0, 7.0]])  # 3 px and 0 px off the row, in both directions
+    assert epipolar_distance(f, p0, p1) == pytest.approx([3.0, 0.0])
+
+
+@pytest.mark.parametrize("counts, chosen", [([10, 50, 30], 1), ([50, 10, 30], 0), ([5, 6, 70], 2)])
+def test_pose_is_chosen_by_cheirality_inliers(monkeypatch, counts, chosen):
+    """Of the stacked essential-matrix candidates, select_pose keeps the one whose recoverPose puts the most
+    points in front of both cameras (SuperGlue's rule); the ground truth is not even an argument."""
+    cv2 = pytest.importorskip("cv2")
+    stack = np.vstack([np.full((3, 3), float(i)) for i in range(3)])
+
+    def fake_recover(e, n0, n1, k, mask=None):
+        i = int(e[0, 0])
+        return counts[i], np.eye(3) * (i + 1), np.full((3, 1), float(i)), mask
+
+    monkeypatch.setattr(cv2, "recoverPose", fake_recover)
+    r, t = select_pose(stack, np.zeros((8, 2)), np.zeros((8, 2)), np.ones((8, 1), np.uint8))
+    assert r[0, 0] == chosen + 1 and t.tolist() == [float(chosen)] * 3
+    assert select_pose(None, np.zeros((8, 2)), np.zeros((8, 2)), None) is None

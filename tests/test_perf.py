@@ -1,0 +1,71 @@
+"""The CPU thread policy (real time on a busy machine) and the busy-load helper of the speed benchmark."""
+
+import torch
+
+from kornia_sobelnet import SobelNetDesNet
+from kornia_sobelnet.bench.speed import busy_load
+from kornia_sobelnet.perf import ThreadPolicy
+
+
+def test_policy_follows_the_measured_times_both_ways():
+    pol = ThreadPolicy(window=4, explore_every=5)
+    assert pol.candidates(2) == [2, 1] and pol.candidates(8) == [8, 4, 1] and pol.candidates(1) == [1]
+    # each candidate is measured three times first, in turn, all threads first
+    seq = []
+    for _ in range(6):
+        k = pol.choose(2)
+        seq.append(k)
+        pol.record(k, 10.0 if k == 2 else 20.0)  # idle: 2 threads are faster
+    assert seq == [2, 1, 2, 1, 2, 1]
+    picks = []
+    for _ in range(40):
+        k = pol.choose(2)
+        picks.append(k)
+        pol.record(k, 10.0 if k == 2 else 20.0)
+    tries = [i for i, k in enumerate(picks) if k == 1]
+    # the first try after 5 calls; each confirmed try doubles the interval to the next one (10, then 20 calls)
+    assert tries[0] == 4 and tries[1] - tries[0] == 11 and tries[2] - tries[1] == 21, tries
+    # the machine gets busy: 2 threads now stall (every parallel region waits for a parked thread); the chosen
+    # count's own timings flip the choice at once, no try needed
+    for _ in range(4):
+        pol.record(2, 200.0)
+    assert pol.choose(2) == 1
+    # ... and idle again: a try of 2 threads is fast, and 2 wins back within a few tries
+    seen = []
+    for _ in range(200):
+        k = pol.choose(2)
+        seen.append(k)
+        pol.record(k, 9.0 if k == 2 else 20.0)
+    assert seen[-10:] == [2] * 10
+
+
+def test_policy_restores_the_user_setting_and_ignores_nesting():
+    pol = ThreadPolicy()
+    user = torch.get_num_threads()
+    seen = []
+    for _ in range(6):
+        with pol(640 * 480):
+            seen.append(torch.get_num_threads())
+            with pol(640 * 480):  # nested: runs as it is, records nothing
+                assert torch.get_num_threads() == seen[-1]
+        assert torch.get_num_threads() == user
+    assert set(seen) <= set(pol.candidates(user))
+    assert sum(len(v) for v in pol._times.values()) == 6
+
+
+def test_feature_uses_the_policy_on_cpu_and_can_opt_out():
+    feat = SobelNetDesNet(pretrained=False, num_features=20, warm_malloc=False).eval()
+    assert feat.conf["threads"] == "auto"
+    feat.extract(torch.rand(64, 64))
+    feat(torch.rand(1, 1, 64, 64))
+    assert sum(len(v) for v in feat._thread_policy._times.values()) == 2
+    off = SobelNetDesNet(pretrained=False, num_features=20, warm_malloc=False, threads=None).eval()
+    assert off._thread_policy is None and off.extract(torch.rand(64, 64))["keypoints"].shape[1] == 2
+
+
+def test_busy_load_starts_and_stops_its_processes():
+    with busy_load(2, max_seconds=30) as procs:
+        assert len(procs) == 2 and all(p.poll() is None for p in procs)
+    assert all(p.poll() is not None for p in procs)
+    with busy_load(0) as procs:
+        assert procs == []
