@@ -60,17 +60,14 @@ def check_output_file(path: str | Path, suffixes: tuple[str, ...] = PICTURE_SUFF
 
 
 def cmd_match(args: argparse.Namespace, feat=None) -> dict:
-    from .io import read_image, write_rgb
+    from .io import check_image_file, read_image, write_rgb
     from .matching import fit_geometry, match_descriptors
     from .viz import draw_matches
 
     if args.out:
         check_output_file(args.out)
-    for p in (args.image0, args.image1):
-        if Path(p).is_dir():
-            raise IsADirectoryError(f"{p} is a folder, not an image file")
-        if not Path(p).is_file():
-            raise FileNotFoundError(f"image file not found: {p}")
+    for p in (args.image0, args.image1):  # before the network is built
+        check_image_file(p)
     if feat is None:
         feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,
                          desnet_precision=args.desnet_precision)

@@ -115,7 +115,7 @@ class DesNet(PretrainedMixin, nn.Module):
         without the whole dense map in memory (a 100 MP image needs a 1.6 GB first feature map otherwise)."""
         check_image(image)
         h, w = image.shape[-2:]
-        if h * w <= int(self.conf.get("tile_pixels", 1 << 22)) or graph_capture():
+        if h * w <= int(self.conf["tile_pixels"]) or graph_capture():
             return sample_descriptors(self.forward_unchecked(image), keypoints, self.stride)
         return self._describe_in_strips(image, keypoints)
 
@@ -131,7 +131,7 @@ class DesNet(PretrainedMixin, nn.Module):
         s = self.stride
         h, w = image.shape[-2:]
         hf = -(-h // s)
-        rows = max(4, int(self.conf.get("tile_pixels", 1 << 22)) // (w * s * s))  # own map rows per strip
+        rows = max(4, int(self.conf["tile_pixels"]) // (w * s * s))  # own map rows per strip
         halo = self.strip_halo()
         cell = (keypoints[..., 1] / s).clamp(0, hf - 1).floor()
         out = keypoints.new_zeros(*keypoints.shape[:-1], self.dim)

@@ -166,7 +166,10 @@ class ThreadPolicy:
         self._buckets: dict[int, _Arms] = {}
         self._active = False
 
-    candidates = staticmethod(lambda n: _Arms.candidates(n))
+    @staticmethod
+    def candidates(n: int) -> list[int]:
+        """The thread counts tried when the user's setting is ``n``: all, half, one."""
+        return _Arms.candidates(n)
 
     def _arms(self, pixels: int) -> _Arms:
         b = max(0, int(pixels)).bit_length()

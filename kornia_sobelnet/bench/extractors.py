@@ -197,16 +197,17 @@ def _sobelnet(config: str | None, desnet_precision: str = "auto", untrained: str
         from ..factory import build_feature
         from ..feature import AUTOCAST_DTYPES
 
-        seed = None if untrained is None else int(untrained.split(":")[1])
-        feat = build_feature(weights, n, nms_size, "cpu", say=lambda *_: None, config=config,
-                             desnet_precision=desnet_precision,
-                             untrained=seed if untrained and untrained.startswith("det") else None, threads=threads)
-        if untrained and untrained.startswith("all"):
+        which, seed = untrained.split(":") if untrained else (None, None)
+        if which == "all":
             from ..feature import DEFAULT_CONFIG, SobelNetDesNet
 
-            torch.manual_seed(seed)
+            torch.manual_seed(int(seed))
             feat = SobelNetDesNet(pretrained=False, num_features=n, nms_size=nms_size, config=config or DEFAULT_CONFIG,
                                   desnet_precision=desnet_precision, threads=threads).eval()
+        else:
+            feat = build_feature(weights, n, nms_size, "cpu", say=lambda *_: None, config=config,
+                                 desnet_precision=desnet_precision, untrained=None if seed is None else int(seed),
+                                 threads=threads)
         amp = AUTOCAST_DTYPES[precision]
 
         def fn(image):

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..io import read_image
+from ..io import read_image_u8
 from ..metrics import corner_error, match_errors, repeatability, shared_view
 from .extractors import Extractor, Features
 from .matching import find_homography, mutual_nn
@@ -96,11 +96,11 @@ def evaluate_homography(extractors: list[Extractor], pairs: list[HomographyPair]
     from tqdm import tqdm
 
     results: list[PairResult] = []
-    cache: dict[Path, torch.Tensor] = {}
+    cache: dict[Path, np.ndarray] = {}  # 8-bit HxWx3, decoded once for every method
 
-    def load(p: Path) -> torch.Tensor:
+    def load(p: Path) -> np.ndarray:
         if p not in cache:
-            cache[p] = read_image(p)
+            cache[p] = read_image_u8(p)
         return cache[p]
 
     bar = tqdm(total=len(extractors) * len(pairs), desc="homography", unit="pair", disable=not progress)
@@ -112,7 +112,7 @@ def evaluate_homography(extractors: list[Extractor], pairs: list[HomographyPair]
                     img = load(p)
                     t0 = time.perf_counter()
                     f = ex(img)
-                    feats[p] = (f, time.perf_counter() - t0, (img.shape[-1], img.shape[-2]))
+                    feats[p] = (f, time.perf_counter() - t0, (img.shape[1], img.shape[0]))
             (f0, t0_, size0), (f1, t1_, size1) = feats[pair.image0], feats[pair.image1]
             r = evaluate_pair(f0, f1, torch.from_numpy(pair.H).float(), size0, size1)
             results.append(PairResult(ex.name, pair.sequence, pair.split, f"1-{pair.image1.stem}",

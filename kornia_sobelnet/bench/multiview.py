@@ -23,9 +23,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
-from ..io import read_image
+from ..io import read_image_u8
 from .extractors import Extractor
 from .matching import ratio_mnn, to_np
 
@@ -225,7 +224,7 @@ def evaluate_multiview(extractors: list[Extractor], scenes: list[Path], max_angl
     total = len(extractors) * sum(len(p) for _, p in work)
     bar = tqdm(total=total, desc="multiview", unit="pair", disable=not progress)
     results = []
-    images: dict[Path, torch.Tensor] = {}
+    images: dict[Path, np.ndarray] = {}  # 8-bit HxWx3, decoded once for every method
     for ex in extractors:
         for scene, pairs in work:
             feats = {}
@@ -233,7 +232,7 @@ def evaluate_multiview(extractors: list[Extractor], scenes: list[Path], max_angl
                 for v in (a, b):
                     if v.name not in feats:
                         if v.path not in images:
-                            images[v.path] = read_image(v.path)
+                            images[v.path] = read_image_u8(v.path)
                         feats[v.name] = ex(images[v.path])
                 r = _evaluate_pair(feats[a.name], feats[b.name], a, b)
                 kp = (feats[a.name].keypoints.shape[0] + feats[b.name].keypoints.shape[0]) / 2

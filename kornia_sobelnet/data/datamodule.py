@@ -9,7 +9,6 @@ import pytorch_lightning as pl
 from torch.utils.data import DataLoader
 
 from ..errors import DataError
-from ..io import read_image
 from .dataset import HomographicPairs, list_images, sample_images_root, split_files
 from .homographic import PairConfig
 
@@ -63,21 +62,15 @@ class PairDataModule(pl.LightningDataModule):
         if train_files is val_files:
             warnings.warn(f"only {len(files)} image(s): validation uses the training images", stacklevel=2)
         self.train_files, self.val_files = train_files, val_files
-        for name, split in (("validation", val_files), ("training", train_files)):
-            if not any(self._usable(p) for p in split):
-                raise DataError(f"no usable {name} image among the {len(split)} {name} files of "
-                                f"{self.root or sample_images_root()} (all unreadable or with a side below "
-                                f"data.min_size={self.min_size}): lower data.min_size or add photos")
         self.train_set = HomographicPairs(train_files, self.crop, self.min_size, self.pair_cfg, seed=None,
                                           length=self.train_length)
         self.val_set = HomographicPairs(val_files, self.crop, self.min_size, self.pair_cfg, seed=self.seed,
                                         length=self.val_pairs)
-
-    def _usable(self, path) -> bool:
-        try:
-            return min(read_image(path).shape[-2:]) >= self.min_size
-        except (ValueError, OSError):
-            return False
+        for name, split in (("validation", self.val_set), ("training", self.train_set)):
+            if not split.has_usable_image():
+                raise DataError(f"no usable {name} image among the {len(split.files)} {name} files of "
+                                f"{self.root or sample_images_root()} (all unreadable or with a side below "
+                                f"data.min_size={self.min_size}): lower data.min_size or add photos")
 
     def train_dataloader(self) -> DataLoader:
         return DataLoader(self.train_set, batch_size=self.batch_size, shuffle=True, num_workers=self.num_workers,

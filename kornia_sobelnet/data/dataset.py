@@ -86,6 +86,10 @@ class HomographicPairs(Dataset):
             return None
         return rgb
 
+    def has_usable_image(self) -> bool:
+        """Whether some file loads and is large enough (stops at the first; the others are skipped as in training)."""
+        return any(i not in self._bad and self._load(i) is not None for i in range(len(self.files)))
+
     def _crop(self, rgb: torch.Tensor, g: torch.Generator) -> torch.Tensor:
         ch, cw = self.crop
         h, w = rgb.shape[-2:]
