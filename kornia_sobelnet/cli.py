@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .errors import require_extra
 from .factory import build_feature, sample_pair
 from .feature import CONFIGS, DEFAULT_CONFIG
 
@@ -172,6 +173,11 @@ def cmd_extract(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file: give a folder")
+    h5_path = out / "features.h5"
+    if args.format == "h5":
+        require_extra("h5py", "sfm", "extract --format h5")
+        if h5_path.exists() and not args.overwrite:
+            raise ValueError(f"{h5_path} exists: choose another --out or pass --overwrite to replace it")
     jobs, missing = _extract_jobs(args.paths, out)
     if missing and args.fail_fast:
         raise FileNotFoundError(f"{missing[0]} does not exist")
@@ -180,7 +186,7 @@ def cmd_extract(args: argparse.Namespace) -> int:
     feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,
                          desnet_precision=args.desnet_precision)
     failures = [(m, "does not exist") for m in missing]
-    index = {}
+    index, h5_features = {}, {}
     for src, dst in tqdm(jobs, desc="extract", unit="img", disable=len(jobs) < 2):
         try:
             f = feat.extract(read_image(src).permute(1, 2, 0).numpy())
@@ -189,14 +195,26 @@ def cmd_extract(args: argparse.Namespace) -> int:
                 raise
             failures.append((str(src), str(e)))
             continue
-        _save_npz_atomic(dst, keypoints=f["keypoints"].cpu().numpy(), scores=f["scores"].cpu().numpy(),
-                         descriptors=f["descriptors"].cpu().numpy(), image_size=f["image_size"].numpy())
-        index[str(src)] = str(dst.relative_to(out))
+        arrays = {"keypoints": f["keypoints"].cpu().numpy(), "scores": f["scores"].cpu().numpy(),
+                  "descriptors": f["descriptors"].cpu().numpy(), "image_size": f["image_size"].numpy()}
+        if args.format == "h5":  # hloc's layout; the image's name is its mirrored path with its own suffix
+            name = dst.relative_to(out).with_suffix(src.suffix).as_posix()
+            h5_features[name] = arrays
+            index[str(src)] = name
+        else:
+            _save_npz_atomic(dst, **arrays)
+            index[str(src)] = str(dst.relative_to(out))
+    if h5_features:
+        from .interop import write_features_h5
+
+        out.mkdir(parents=True, exist_ok=True)
+        write_features_h5(h5_path, h5_features, overwrite=args.overwrite)
     if index:
         index_path = out / "index.json"
-        old = json.loads(index_path.read_text()) if index_path.is_file() else {}
+        old = json.loads(index_path.read_text()) if index_path.is_file() and args.format == "npz" else {}
         index_path.write_text(json.dumps({**old, **index}, indent=1))
-    print(f"wrote {len(index)} .npz files to {out} (index: {out / 'index.json'})")
+    what = f"{len(index)} images to {h5_path}" if args.format == "h5" else f"{len(index)} .npz files to {out}"
+    print(f"wrote {what} (index: {out / 'index.json'})")
     if failures:
         print(f"{len(failures)} input(s) failed:", file=sys.stderr)
         for src, why in failures:
@@ -236,12 +254,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--gt-homography", default=None, help="3x3 text file: report the corner error of the fit")
     p.set_defaults(func=cmd_match)
 
-    p = sub.add_parser("extract", help="write one .npz (keypoints, scores, descriptors, image_size) per image")
+    p = sub.add_parser("extract", help="write one .npz per image (keypoints, scores, descriptors, image_size) or "
+                                       "one hloc-layout features.h5")
     p.add_argument("paths", nargs="+", help="images or folders (searched recursively)")
     p.add_argument("--out", required=True, help="output folder: outputs mirror the inputs' relative paths, "
                                                  "index.json maps each image to its .npz")
     p.add_argument("--fail-fast", action="store_true", help="stop at the first unreadable image (default: go on, "
                                                             "list the failures at the end, exit 1)")
+    p.add_argument("--format", choices=["npz", "h5"], default="npz",
+                   help="npz: one file per image; h5: OUT/features.h5 in hloc's layout (needs the [sfm] extra)")
+    p.add_argument("--overwrite", action="store_true", help="with --format h5: replace an existing features.h5")
     _add_common(p)
     p.set_defaults(func=cmd_extract)
 

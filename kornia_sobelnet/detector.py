@@ -12,7 +12,7 @@ import torch
 from kornia.feature import laf_from_center_scale_ori
 from torch import nn
 
-from .ops import check_image, strict_local_maxima
+from .ops import check_image, row_strips, strict_local_maxima
 from .sobelnet import SobelNet
 
 __all__ = ["Keypoints", "detect_keypoints", "detect_with_conf", "normalize_scores", "SobelNetDetector",
@@ -42,15 +42,17 @@ def normalize_scores(score: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
     return score / m.view(-1, 1, 1, 1)
 
 
-def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int) -> torch.Tensor:
+def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int, scale: torch.Tensor) -> torch.Tensor:
     """Per-axis parabola through the peak and its two neighbours (replicated at the border); offsets clamped to
-    [-0.5, 0.5]. Only the 5 values per keypoint are gathered: no padded copy of the map."""
+    [-0.5, 0.5]. Only the 5 values per keypoint are gathered, each divided by its image's ``scale`` (B,): the
+    values of the normalised map without building it."""
     h = score.shape[-2]
     flat = score.reshape(score.shape[0], -1)
     y, x = idx // w, idx % w
+    scale = scale.view(-1, 1)
 
     def at(dy: int, dx: int) -> torch.Tensor:
-        return flat.gather(1, (y + dy).clamp(0, h - 1) * w + (x + dx).clamp(0, w - 1))
+        return flat.gather(1, (y + dy).clamp(0, h - 1) * w + (x + dx).clamp(0, w - 1)) / scale
 
     c = at(0, 0)
     offs = []
@@ -62,15 +64,45 @@ def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int) -> torch.T
     return torch.stack(offs, dim=-1)
 
 
-def _top_survivors(flat: torch.Tensor, keep: torch.Tensor, k: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """The ``k`` largest values of ``flat`` (B, HW) where ``keep``, sorted descending, with their flat indices;
+#: Score maps above this many pixels are thresholded and NMS-ed in row strips (same keypoints, bit for bit): the
+#: normalised map, the NMS's running maxima and the masks are strip-sized, not image-sized (a 100 MP image).
+DETECT_STRIP_PIXELS: int = 1 << 22
+
+
+def _survivors(score: torch.Tensor, scale: torch.Tensor, nms_size: int, score_ratio: float, border: int,
+               strip_pixels: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """Per image, the flat indices (ascending) and normalised scores of the positions that pass the threshold,
+    the strict NMS and the border, computed in row strips of about ``strip_pixels`` pixels: a strip reads the
+    ``nms_size // 2`` rows around it that its maxima compare with; one strip for ordinary images."""
+    h, w = score.shape[-2:]
+    r = nms_size // 2
+    found: list[list[tuple[torch.Tensor, torch.Tensor]]] = [[] for _ in range(score.shape[0])]
+    for a, e in row_strips(h, w, max(strip_pixels, nms_size * w)):
+        la, le = max(0, a - r), min(h, e + r)
+        norm = score[..., la:le, :] / scale.view(-1, 1, 1, 1)  # the normalised map's rows, bit for bit
+        keep = norm >= score_ratio
+        if nms_size > 1:
+            keep &= strict_local_maxima(norm, nms_size)  # a position below the threshold is never kept anyway
+        keep, norm = keep[..., a - la : e - la, :], norm[..., a - la : e - la, :]
+        if border > 0:  # rows and columns within ``border`` of the image's sides
+            keep[..., : max(0, border - a), :] = False
+            keep[..., max(0, h - border - a) :, :] = False
+            keep[..., :, :border] = False
+            keep[..., :, w - border :] = False
+        for b in range(score.shape[0]):
+            cand = keep[b].flatten().nonzero().squeeze(1)
+            found[b].append((cand + a * w, norm[b].flatten()[cand]))
+    return [(torch.cat([c for c, _ in f]), torch.cat([v for _, v in f])) for f in found]
+
+
+def _top_survivors(found: list[tuple[torch.Tensor, torch.Tensor]], k: int, like: torch.Tensor
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
+    """The ``k`` largest survivors of each image (:func:`_survivors`), sorted descending, with their flat indices;
     zero-padded to ``k`` slots. Only the NMS survivors (a few thousand of 0.3-1.2 M pixels) are ranked, which is
     2-5x cheaper than ``topk`` over every pixel; the result is the same up to the order of exactly equal scores."""
-    vals = flat.new_zeros(flat.shape[0], k)
-    idx = torch.zeros(flat.shape[0], k, dtype=torch.long, device=flat.device)
-    for b in range(flat.shape[0]):
-        cand = keep[b].nonzero().squeeze(1)
-        v = flat[b, cand]
+    vals = like.new_zeros(len(found), k)
+    idx = torch.zeros(len(found), k, dtype=torch.long, device=like.device)
+    for b, (cand, v) in enumerate(found):
         n = min(k, v.numel())
         top, order = v.topk(n) if n < v.numel() else v.sort(descending=True)
         vals[b, :n], idx[b, :n] = top, cand[order]
@@ -110,23 +142,16 @@ def detect_keypoints(
     if not 0.0 <= score_ratio < 1.0:
         raise ValueError(f"score_ratio must be in [0, 1), got {score_ratio}")
     h, w = score.shape[-2:]
-    norm = normalize_scores(score)
-    flat = norm.flatten(1)
-    no_contrast = (flat.amax(dim=1) - flat.amin(dim=1)) <= 1e-5  # a flat map (no texture) has no peaks
-    keep = norm >= score_ratio
-    if nms_size > 1:
-        keep &= strict_local_maxima(norm, nms_size)  # a position below the threshold is never kept anyway
-    if border > 0:  # zero the border in place: no full-size mask to build
-        keep[..., :border, :] = False
-        keep[..., h - border :, :] = False
-        keep[..., :, :border] = False
-        keep[..., :, w - border :] = False
-    keep &= ~no_contrast.view(-1, 1, 1, 1)
-    vals, idx = _top_survivors(flat, keep.flatten(1), num_features)
+    scale = score.flatten(1).amax(dim=1).clamp_min(1e-12)  # normalize_scores' divisor
+    # a flat map (no texture) has no peaks; max/min commute with the division by a positive scale
+    no_contrast = (score.flatten(1).amax(dim=1) / scale - score.flatten(1).amin(dim=1) / scale) <= 1e-5
+    found = _survivors(score, scale, nms_size, score_ratio, border, DETECT_STRIP_PIXELS)
+    found = [(c[:0], v[:0]) if flat else (c, v) for (c, v), flat in zip(found, no_contrast.tolist())]
+    vals, idx = _top_survivors(found, num_features, score)
     mask = vals > 0
     xy = torch.stack([idx % w, idx // w], dim=-1).to(score.dtype)
     if subpixel:
-        xy = xy + _subpixel_offsets(norm, idx, w).to(score.dtype)
+        xy = xy + _subpixel_offsets(score, idx, w, scale).to(score.dtype)
     xy = xy * mask[..., None]
     vals = vals * mask
     return Keypoints(xy, vals, mask)

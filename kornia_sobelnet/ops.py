@@ -23,6 +23,10 @@ __all__ = [
     "strict_local_maxima",
     "min_image_size",
     "row_strips",
+    "bilinear_source_rows",
+    "resize_rows",
+    "pyramid_level_rows",
+    "pyramid_level_size",
     "graph_capture",
 ]
 
@@ -71,6 +75,11 @@ def _binomial_blur5(image: torch.Tensor) -> torch.Tensor:
     return y.mul_(1.0 / 256.0)
 
 
+def pyramid_level_size(side: int, scale: float) -> int:
+    """Side of the :func:`image_pyramid` level ``scale`` for an image side ``side`` (kornia's pyrdown rule)."""
+    return _pyrdown_size(side, 1.0 / scale)
+
+
 def _pyrdown_size(side, factor: float):
     """Output side of :func:`kornia.geometry.transform.pyrdown` for ``factor`` (its eager and ONNX-export rules)."""
     if isinstance(side, torch.SymInt) and torch.onnx.is_in_onnx_export():
@@ -105,6 +114,57 @@ def image_pyramid(image: torch.Tensor, scales: Sequence[float]) -> list[torch.Te
         size = [_pyrdown_size(h, 1.0 / s), _pyrdown_size(w, 1.0 / s)]
         levels.append(F.interpolate(blurred, size=size, mode="bilinear", align_corners=False))
     return levels
+
+
+def bilinear_source_rows(in_rows: int, out_rows: int, a: int, e: int
+                         ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    r"""Source rows of output rows ``a..e-1`` when ``in_rows`` rows are resized to ``out_rows`` the way
+    ``F.interpolate(mode="bilinear", align_corners=False)`` does it (half-pixel centres, clamped at 0).
+
+    Returns:
+        ``(y0, y1, w1)``: the two source rows of each output row and the weight of ``y1`` (``y0`` gets ``1 - w1``).
+    """
+    y = torch.arange(a, e, dtype=torch.float64)
+    src = ((y + 0.5) * (in_rows / out_rows) - 0.5).clamp_min(0.0)
+    y0 = src.floor().long().clamp_max(in_rows - 1)
+    y1 = (y0 + 1).clamp_max(in_rows - 1)
+    return y0, y1, (src - y0).to(torch.float32)
+
+
+def resize_rows(rows: torch.Tensor, first: int, out_rows: int, out_width: int, a: int, e: int,
+                in_rows: int) -> torch.Tensor:
+    r"""Rows ``a..e-1`` of a bilinear resize (``align_corners=False``) of an ``in_rows``-row map to
+    ``(out_rows, out_width)``, from the slice ``rows`` that starts at source row ``first`` and holds every source
+    row those output rows read (:func:`bilinear_source_rows`). Equals the rows of the whole-map
+    ``F.interpolate`` to float rounding (tested): the vertical blend is explicit, the horizontal one is
+    ``F.interpolate`` on rows it keeps (a vertical scale of 1 copies rows exactly).
+
+    Shape:
+        - rows: :math:`(B, C, R, W_{in})`
+        - Output: :math:`(B, C, e - a, W_{out})`
+    """
+    y0, y1, w1 = bilinear_source_rows(in_rows, out_rows, a, e)
+    y0, y1 = (y0 - first).to(rows.device), (y1 - first).to(rows.device)
+    w1 = w1.to(device=rows.device, dtype=rows.dtype).view(1, 1, -1, 1)
+    blend = rows.index_select(2, y0) * (1.0 - w1) + rows.index_select(2, y1) * w1
+    return F.interpolate(blend, size=(e - a, out_width), mode="bilinear", align_corners=False)
+
+
+def pyramid_level_rows(image: torch.Tensor, scale: float, a: int, e: int) -> torch.Tensor:
+    r"""Rows ``a..e-1`` of the :func:`image_pyramid` level ``scale`` of ``image``, computed from the image rows they
+    need only (the blur's 2-row reach around the resize's source rows): for images too large to blur whole.
+
+    Shape:
+        - Input: :math:`(B, C, H, W)`
+        - Output: :math:`(B, C, e - a, \lfloor W s \rfloor)`
+    """
+    h, w = image.shape[-2:]
+    hl, wl = pyramid_level_size(h, scale), pyramid_level_size(w, scale)
+    y0, y1, _ = bilinear_source_rows(h, hl, a, e)
+    ba, be = int(y0[0]), int(y1[-1]) + 1  # blurred rows read by the resize
+    ia, ie = max(0, ba - 2), min(h, be + 2)  # image rows the blur of those reads (reflect only at the true border)
+    blurred = _binomial_blur5(image[..., ia:ie, :])[..., ba - ia : be - ia, :]
+    return resize_rows(blurred, ba, hl, wl, a, e, h)
 
 
 def row_strips(height: int, width: int, max_pixels: int) -> list[tuple[int, int]]:
@@ -233,8 +293,13 @@ def to_gray_tensor(image: ArrayLike) -> torch.Tensor:
     if isinstance(image, np.ndarray) and image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] in (3, 4) \
             and min(image.shape[:2]) > 0:
         # the common case, an 8-bit RGB(A) array as read from disk: one pass, weights pre-scaled by 1/255
-        t = torch.from_numpy(np.ascontiguousarray(image[..., :3])).to(torch.float32)
-        return (t @ (_GRAY_WEIGHTS / 255.0)).clamp_(0.0, 1.0)[None, None]
+        # in row chunks of ~1 MP: no 3-channel float copy of a large image (a 100 MP photo: 1.2 GB)
+        h, w = image.shape[:2]
+        out = torch.empty(h, w, dtype=torch.float32)
+        for a, e in row_strips(h, w, 1 << 20):
+            t = torch.from_numpy(np.ascontiguousarray(image[a:e, :, :3])).to(torch.float32)
+            torch.matmul(t, _GRAY_WEIGHTS / 255.0, out=out[a:e])
+        return out.clamp_(0.0, 1.0)[None, None]
     if isinstance(image, np.ndarray):
         if image.dtype == object or not (np.issubdtype(image.dtype, np.number) or image.dtype == bool):
             raise TypeError(f"image array has unsupported dtype {image.dtype}")
@@ -258,7 +323,7 @@ def to_gray_tensor(image: ArrayLike) -> torch.Tensor:
     if t.shape[0] not in (1, 3):
         raise ValueError(f"image must have 1 (gray) or 3 (RGB) channels, got shape {tuple(image.shape)}")
     if t.dtype == torch.uint8:
-        t = t.float() / 255.0
+        t = t.float().div_(255.0)  # in place: one float copy of the image
     elif t.dtype == torch.bool:
         t = t.float()
     elif t.is_floating_point():

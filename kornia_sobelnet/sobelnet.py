@@ -9,7 +9,17 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .ops import check_image, graph_capture, image_pyramid, row_strips, sobel_magnitude
+from .ops import (
+    bilinear_source_rows,
+    check_image,
+    graph_capture,
+    image_pyramid,
+    pyramid_level_rows,
+    pyramid_level_size,
+    resize_rows,
+    row_strips,
+    sobel_magnitude,
+)
 from .weights import PretrainedMixin, config_weights_name, resolve_config
 
 __all__ = ["SobelNet", "sobelnet_default_conf", "sobelnet_configs"]
@@ -25,6 +35,8 @@ sobelnet_default_conf: dict[str, Any] = {
     "padding": "reflect",  # conv padding: reflect (flat image -> flat map) | zeros (border artefacts, see below)
     "tile_pixels": 1 << 19,  # larger images: full-resolution level + head in row strips of at most this many pixels
     # (same result to float rounding, linear time in the pixel count: see logits_unchecked); 0 = never
+    "stream_pixels": 1 << 24,  # larger images (16.7 MP) run every level, the pyramid included, in row strips of
+    # tile_pixels: memory bounded by the strip, not the image (see _streamed_logits); 0 = never
 }
 
 #: Named architectures (overrides of :data:`sobelnet_default_conf`): ``paper`` is Fig. 1 / Table IV; ``fast`` is the
@@ -121,6 +133,9 @@ class SobelNet(PretrainedMixin, nn.Module):
         full-resolution level and the head follow, in row strips of about ``tile_pixels`` pixels when the image is
         larger (:meth:`_strip_logits`)."""
         h, w = image.shape[-2:]
+        tile, stream = int(self.conf["tile_pixels"]), int(self.conf["stream_pixels"])
+        if 0 < stream < h * w and not graph_capture():
+            return self._streamed_logits(image, tile if tile > 0 else 1 << 19)
         coarse, full = None, []
         for i, level in enumerate(image_pyramid(image, self.conf["scales"])):
             if level.shape[-2:] == (h, w):
@@ -130,7 +145,6 @@ class SobelNet(PretrainedMixin, nn.Module):
                 coarse = _accumulate(coarse, F.interpolate(f, size=(h, w), mode="bilinear", align_corners=False))
         if coarse is not None:  # the layout of the full-resolution features and of the head's convolution
             coarse = coarse.contiguous(memory_format=self._memory_format)
-        tile = int(self.conf["tile_pixels"])
         if 0 < tile < h * w and not graph_capture():
             return self._strip_logits(full, coarse, h, w, tile)
         feats = None
@@ -154,7 +168,7 @@ class SobelNet(PretrainedMixin, nn.Module):
         extra feature rows; padding at a strip's inner edges only reaches those extra rows, which are cropped."""
         r = self.conf["kernel_size"] // 2
         halo = 1 + self.conf["num_layers"] * r
-        out = []
+        out = _StripOutput()
         for a, e in row_strips(h, w, tile):
             fa, fe = max(0, a - r), min(h, e + r)  # feature rows the head needs
             la, le = max(0, fa - halo), min(h, fe + halo)  # image rows those need
@@ -163,8 +177,38 @@ class SobelNet(PretrainedMixin, nn.Module):
                 feats = _accumulate(feats, self._features(i, level[..., la:le, :])[..., fa - la : fe - la, :])
             if coarse is not None:
                 feats = _accumulate(feats, coarse[..., fa:fe, :])
-            out.append(self.head(feats)[..., a - fa : e - fa, :])
-        return torch.cat(out, dim=-2)
+            out.add(self.head(feats)[..., a - fa : e - fa, :], a, h)
+        return out.result()
+
+    def _streamed_logits(self, image: torch.Tensor, tile: int) -> torch.Tensor:
+        """:meth:`logits_unchecked` with every level in row strips, for images above ``stream_pixels``: the same
+        numbers as the whole image (to float rounding, tested), and nothing image-sized but the input and the
+        output (a 100 MP image: docs/benchmarks.md). For each strip of output rows the head reads ``r`` extra
+        feature rows; a coarse level computes only the level rows its bilinear upsampling reads (plus the
+        ``halo`` of its convolutions), from the blurred image rows those read (:func:`pyramid_level_rows`), and
+        upsamples them to the strip (:func:`resize_rows`). Slower than the whole-image path (halo rows are
+        computed twice), so it is kept for images whose whole-image maps would not fit in memory."""
+        h, w = image.shape[-2:]
+        r = self.conf["kernel_size"] // 2
+        halo = 1 + self.conf["num_layers"] * r  # Sobel 3x3 + the level's convolutions
+        out = _StripOutput()
+        for a, e in row_strips(h, w, tile):
+            fa, fe = max(0, a - r), min(h, e + r)  # feature rows the head needs
+            feats = None
+            for i, s in enumerate(self.conf["scales"]):
+                if math.isclose(s, 1.0):
+                    la, le = max(0, fa - halo), min(h, fe + halo)
+                    f = self._features(i, image[..., la:le, :])[..., fa - la : fe - la, :]
+                else:
+                    hl = pyramid_level_size(h, s)
+                    y0, y1, _ = bilinear_source_rows(hl, h, fa, fe)
+                    ca, ce = int(y0[0]), int(y1[-1]) + 1  # level rows the upsampling reads
+                    la, le = max(0, ca - halo), min(hl, ce + halo)
+                    f = self._features(i, pyramid_level_rows(image, s, la, le))[..., ca - la : ce - la, :]
+                    f = resize_rows(f.contiguous(), ca, h, w, fa, fe, hl).contiguous(memory_format=self._memory_format)
+                feats = _accumulate(feats, f)
+            out.add(self.head(feats)[..., a - fa : e - fa, :], a, h)
+        return out.result()
 
     def macs(self, height: int = 480, width: int = 640) -> int:
         """Multiply-accumulates of the convolutions for one ``height x width`` image (Table IV counts these)."""
@@ -174,6 +218,26 @@ class SobelNet(PretrainedMixin, nn.Module):
             hl, wl = (height, width) if math.isclose(s, 1.0) else (int(height * s), int(width * s))
             total += sum(_conv_macs(m, hl * wl) for m in block if isinstance(m, nn.Conv2d))
         return total + _conv_macs(self.head, height * width)
+
+
+class _StripOutput:
+    """The row strips of a map, assembled: written into one preallocated map at inference (no list of strips
+    beside their concatenation: half the peak for a 100 MP score map), concatenated under autograd."""
+
+    def __init__(self) -> None:
+        self.map: torch.Tensor | None = None
+        self.parts: list[torch.Tensor] = []
+
+    def add(self, strip: torch.Tensor, first_row: int, height: int) -> None:
+        if strip.requires_grad or self.parts:
+            self.parts.append(strip)
+            return
+        if self.map is None:
+            self.map = strip.new_empty((*strip.shape[:-2], height, strip.shape[-1]))
+        self.map[..., first_row : first_row + strip.shape[-2], :] = strip
+
+    def result(self) -> torch.Tensor:
+        return torch.cat(self.parts, dim=-2) if self.parts else self.map
 
 
 def _accumulate(total: torch.Tensor | None, f: torch.Tensor) -> torch.Tensor:

@@ -316,3 +316,25 @@ def test_nothing_imports_the_cli():
                  if re.search(r"from \.+cli import|import kornia_sobelnet\.cli|from kornia_sobelnet\.cli",
                               p.read_text())]
     assert offenders == []
+
+
+def test_memory_cli_measures_a_fresh_process(tmp_path, capsys):
+    assert main(["bench", "memory", "--sizes", "320x240", "--max-keypoints", "100", "--threads", "1", "--whole",
+                 "--out", str(tmp_path), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    rows = json.loads((tmp_path / "memory.json").read_text())["rows"]
+    assert [r["tile_pixels"] for r in rows] == ["default", "whole"]
+    for r in rows:
+        assert r["keypoints"] == 100 and r["peak_mb"] >= r["before_mb"] > 50  # torch alone is more than 50 MB
+    assert "| 320x240 | fast | default | 100 |" in text
+
+
+@pytest.mark.slow
+def test_a_100_megapixel_image_stays_under_3_gb():
+    """Issue 14's bound: a 10000 x 10000 8-bit image peaks under 3 GB resident in total (the whole-image paths
+    needed 5.2 GB): above stream_pixels every SobelNet level, the detection and DesNet run in row strips."""
+    from kornia_sobelnet.bench.memory import measure_in_child
+
+    row = measure_in_child(10000, 10000, "fast", 2048, 2)
+    assert row.keypoints == 2048
+    assert row.peak_mb < 3072, row

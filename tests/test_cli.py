@@ -1,5 +1,7 @@
+import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -46,6 +48,26 @@ def test_extract_writes_npz(tmp_path):
     n = d["keypoints"].shape[0]
     assert 0 < n <= 100 and d["descriptors"].shape == (n, 128) and d["scores"].shape == (n,)
     assert d["image_size"].tolist() == [640, 512]
+
+
+def test_extract_h5_is_hlocs_layout_and_equals_npz(tmp_path):
+    pytest.importorskip("h5py", reason="the [sfm] extra is not installed")
+    from kornia_sobelnet.interop import read_features_h5
+
+    p0, p1, _ = sample_pair()
+    args = [str(p0), str(p1.parent / "photos"), "--max-keypoints", "100"]
+    assert main(["extract", *args, "--out", str(tmp_path / "n")]) == 0
+    assert main(["extract", *args, "--out", str(tmp_path / "h"), "--format", "h5"]) == 0
+    index = json.loads((tmp_path / "h" / "index.json").read_text())
+    assert sorted(index.values())[0] == "graffiti_1.jpg" and len(index) == 6
+    for src, name in index.items():
+        h5 = read_features_h5(tmp_path / "h" / "features.h5", name)
+        npz = np.load(tmp_path / "n" / Path(name).with_suffix(".npz"))
+        for key in ("keypoints", "scores", "descriptors", "image_size"):
+            np.testing.assert_array_equal(h5[key], npz[key])
+    # never replaced without asking
+    assert main(["extract", *args, "--out", str(tmp_path / "h"), "--format", "h5"]) == 2  # bad input
+    assert main(["extract", *args, "--out", str(tmp_path / "h"), "--format", "h5", "--overwrite"]) == 0
 
 
 @pytest.mark.parametrize("config", ["paper", "fast"])

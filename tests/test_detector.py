@@ -120,3 +120,22 @@ def test_survivor_ranking_equals_topk_over_all_pixels(k):
     torch.testing.assert_close(kp.scores[:, :n], vals[:, :n])
     xy = torch.stack([idx % 70, idx // 70], -1).float() * (vals > 0)[..., None]
     torch.testing.assert_close(kp.xy[:, :n], xy[:, :n])
+
+
+@pytest.mark.parametrize("nms_size", [1, 3, 5, 15])
+def test_detection_in_strips_is_bit_identical(monkeypatch, nms_size):
+    """Score maps above DETECT_STRIP_PIXELS are thresholded and NMS-ed in row strips: the same keypoints, bit for
+    bit, for every strip height (a flat image keeps none)."""
+    from kornia_sobelnet import detector
+
+    torch.manual_seed(0)
+    score = torch.rand(3, 1, 97, 131) ** 4
+    score[1] = 0.3  # flat: no peaks
+    score[2, :, 40:60] = 0.0  # a band below the threshold across strip edges
+    ref = detect_keypoints(score, 500, nms_size, 0.01, 8)
+    assert int(ref.mask[0].sum()) > 20 and int(ref.mask[1].sum()) == 0
+    for strip_pixels in (1, 131 * 4, 1000, 5000):
+        monkeypatch.setattr(detector, "DETECT_STRIP_PIXELS", strip_pixels)
+        out = detect_keypoints(score, 500, nms_size, 0.01, 8)
+        for a, b in zip(out, ref):
+            assert torch.equal(a, b)

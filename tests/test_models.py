@@ -201,6 +201,67 @@ class TestRowStrips:
             assert min(e - a for a, e in strips) >= rows / 2  # balanced: no sliver at the end
 
 
+class TestStreaming:
+    """Above ``stream_pixels`` every SobelNet level, the pyramid included, runs in row strips (bounded memory)."""
+
+    @pytest.mark.parametrize("config, conf", [("fast", {}), ("paper", {}), ("fast", {"share_weights": True}),
+                                              ("fast", {"padding": "zeros"}), ("fast", {"scales": (0.5, 1.0)})])
+    @pytest.mark.parametrize("shape", [(2, 1, 97, 131), (1, 1, 203, 64)])
+    def test_streamed_equals_the_whole_image(self, config, conf, shape):
+        torch.manual_seed(0)
+        whole = SobelNet(config=config, tile_pixels=0, stream_pixels=0, **conf).eval()
+        x = torch.rand(shape)
+        with torch.inference_mode():
+            ref = whole(x)
+            for tile in (700, 4000, shape[-1] * shape[-2] - 1):  # many thin strips ... two strips
+                net = SobelNet(config=config, tile_pixels=tile, stream_pixels=100, **conf).eval()
+                net.load_state_dict(whole.state_dict())
+                torch.testing.assert_close(net(x), ref, atol=2e-6 * float(ref.abs().max()), rtol=1e-5)
+
+    def test_streaming_is_used_above_stream_pixels_only(self, monkeypatch):
+        calls = []
+        orig = SobelNet._streamed_logits
+        monkeypatch.setattr(SobelNet, "_streamed_logits", lambda self, x, t: calls.append(t) or orig(self, x, t))
+        net = SobelNet(config="fast", tile_pixels=900, stream_pixels=40 * 48 - 1).eval()
+        net(torch.rand(1, 1, 40, 48))
+        net(torch.rand(1, 1, 39, 48))  # not above: the whole-image levels
+        assert calls == [900]
+        monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)  # traced graphs: never streamed
+        net(torch.rand(1, 1, 40, 48))
+        assert calls == [900]
+
+    def test_pyramid_rows_equal_the_pyramid(self):
+        import math
+
+        from kornia_sobelnet.ops import image_pyramid, pyramid_level_rows, pyramid_level_size
+
+        torch.manual_seed(0)
+        for h, w in [(97, 131), (333, 45), (16, 16)]:
+            x = torch.rand(2, 1, h, w)
+            for s in (1 / math.sqrt(2), 0.5, 0.3):
+                level = image_pyramid(x, [s])[0]
+                hl = pyramid_level_size(h, s)
+                assert level.shape[-2:] == (hl, pyramid_level_size(w, s))
+                for a, e in [(0, hl), (0, 1), (2, min(5, hl)), (hl - 1, hl), (hl // 2, hl)]:
+                    torch.testing.assert_close(pyramid_level_rows(x, s, a, e), level[..., a:e, :],
+                                               atol=1e-5, rtol=1e-5)
+
+    def test_resize_rows_equal_interpolate(self):
+        import torch.nn.functional as F
+
+        from kornia_sobelnet.ops import bilinear_source_rows, resize_rows
+
+        torch.manual_seed(0)
+        src = torch.rand(1, 3, 48, 40)
+        for h, w in [(97, 131), (48, 90), (200, 41)]:
+            ref = F.interpolate(src, size=(h, w), mode="bilinear", align_corners=False)
+            for a, e in [(0, h), (0, 1), (7, 20), (h - 3, h)]:
+                y0, y1, _ = bilinear_source_rows(48, h, a, e)
+                first, last = int(y0.min()), int(y1.max()) + 1
+                out = resize_rows(src[..., first:last, :], first, h, w, a, e, 48)
+                torch.testing.assert_close(out, ref[..., a:e, :], atol=1e-5, rtol=1e-5)
+
+
 def test_fused_desnet_is_the_same_computation():
     """At CPU float32 inference DesNet fuses each ReLU into its convolution; training, autocast and export do not."""
     from kornia_sobelnet import desnet as desnet_module

@@ -1,4 +1,4 @@
-r"""``kornia-sobelnet bench homography|multiview|speed``: Markdown on stdout, JSON + plots in ``--out``."""
+r"""``kornia-sobelnet bench homography|multiview|speed|memory|make-val``: Markdown on stdout, JSON + plots in ``--out``."""
 
 from __future__ import annotations
 
@@ -170,6 +170,81 @@ def cmd_speed(args) -> None:
     print(f"wrote {_finish(args, 'speed', {'rows': [asdict(r) for r in rows]}, skipped)}")
 
 
+def cmd_sfm(args) -> None:
+    require_extra("pycolmap", "sfm", "bench sfm (COLMAP verification and mapping)")
+    require_extra("cv2", "bench", "bench sfm (SIFT, ORB)")
+    from tqdm import tqdm
+
+    from .plots import plot_sfm_models
+    from .sfm import read_sfm_scene, reconstruct, summarize_sfm, to_json
+
+    torch.set_num_threads(args.threads)
+    root = Path(args.root)
+    scenes = [root] if (root / "images").is_dir() or (root / "cameras.json").is_file() else sorted(
+        p for p in root.iterdir() if p.is_dir())
+    if not scenes:
+        raise FileNotFoundError(f"{root} holds no scene folder (images/ [+ cameras.json])")
+    scene_images = {s.name: read_sfm_scene(s) for s in scenes}
+    if not args.verbose:
+        import pycolmap
+
+        pycolmap.logging.minloglevel = 2  # COLMAP's per-image log lines; errors still print
+    out = Path(args.out)
+    results, skipped = [], {}
+    for n_kp in [int(v) for v in str(args.max_keypoints).split(",")]:
+        args_n = argparse.Namespace(**{**vars(args), "max_keypoints": n_kp})
+        extractors, sk = _build(_methods(args.methods), args_n)
+        skipped.update(sk)
+        total = len(extractors) * sum(len(v) * (len(v) - 1) // 2 for v in scene_images.values())
+        with tqdm(total=total, desc=f"sfm {n_kp} kp", unit="pair", disable=args.no_progress) as bar:
+            for ex in extractors:
+                u8: dict = {}
+                for scene, images in scene_images.items():
+                    bar.set_postfix_str(f"{ex.name} / {scene}")
+                    results.append(reconstruct(ex, images, out / "sfm" / f"{n_kp}" / scene / ex.name, scene,
+                                               args.threads, lambda: bar.update(1), u8))
+    print(_header(args, "sfm"))
+    print(f"{len(scenes)} scene(s) from {root}; max {args.max_keypoints} keypoints, NMS {args.nms_size} (SobelNet); "
+          "exhaustive pairs, mutual NN + ratio 0.9; pycolmap verification + incremental mapping (largest model); "
+          "one SIMPLE_RADIAL camera per scene, focal prior from cameras.json; errors after a similarity "
+          "alignment of the camera centres to the ground truth")
+    print(markdown_table(*summarize_sfm(results)))
+    for r in results:
+        if r.note:
+            print(f"note: {r.method} / {r.scene} ({r.keypoints} kp): {r.note}")
+    plot = plot_sfm_models(results, out / "sfm_models.png")
+    print(f"wrote {_finish(args, 'sfm', {'results': to_json(results)}, skipped)} and {plot}")
+
+
+def cmd_memory(args) -> None:
+    from dataclasses import asdict
+
+    from tqdm import tqdm
+
+    from .memory import measure_in_child
+
+    rows = []
+    sizes = [tuple(int(v) for v in s.lower().split("x")) for s in args.sizes.split(",")]
+    jobs = [(w, h, c, whole) for (w, h) in sizes for c in args.configs.split(",") for whole in
+            ((False, True) if args.whole else (False,))]
+    for w, h, config, whole in tqdm(jobs, desc="memory", disable=args.no_progress):
+        rows.append(measure_in_child(w, h, config, args.max_keypoints, args.threads, whole))
+    print(_header(args, "memory") + f" | one extract() per fresh process, {args.threads} thread(s)")
+    print(f"input: a textured 8-bit grey image; {args.max_keypoints} keypoints; before = the process before the call "
+          "(torch, networks, the 8-bit image); peak = the process's peak resident set (ru_maxrss)")
+    print(markdown_table(["size", "config", "paths", "keypoints", "s", "before MB", "peak MB", "peak - before MB",
+                          "bytes / pixel"],
+                         [[r.size, r.config, r.tile_pixels, r.keypoints, r.seconds, r.before_mb, r.peak_mb,
+                           round(r.peak_mb - r.before_mb, 1),
+                           round((r.peak_mb - r.before_mb) * 2**20 / _pixels(r.size), 1)] for r in rows]))
+    print(f"wrote {_finish(args, 'memory', {'rows': [asdict(r) for r in rows]}, {})}")
+
+
+def _pixels(size: str) -> int:
+    w, h = (int(v) for v in size.split("x"))
+    return w * h
+
+
 def cmd_make_val(args) -> None:
     from .make_val import make_validation_set
 
@@ -201,10 +276,10 @@ def add_bench_parser(sub) -> None:
     bench = sub.add_parser("bench", help="the paper's benchmarks, peers side by side").add_subparsers(
         dest="bench", required=True)
 
-    def common(p: argparse.ArgumentParser, max_kp: int, nms: int) -> None:
+    def common(p: argparse.ArgumentParser, max_kp, nms: int, kp_type=int, kp_help: str | None = None) -> None:
         p.add_argument("--methods", default=",".join(DEFAULT_METHODS),
                        help=f"comma-separated, from: {', '.join(METHODS)}")
-        p.add_argument("--max-keypoints", type=int, default=max_kp)
+        p.add_argument("--max-keypoints", type=kp_type, default=max_kp, help=kp_help)
         p.add_argument("--nms-size", type=int, default=nms, help="SobelNet NMS window")
         p.add_argument("--weights", default=None, help="SobelNet/DesNet weights folder (default: packaged)")
         p.add_argument("--threads", type=int, default=2)
@@ -217,6 +292,23 @@ def add_bench_parser(sub) -> None:
     p.add_argument("--precision", default="fp32", choices=["fp32", "bf16"],
                    help="CPU autocast for our methods (sobelnet*): bf16 is fast on CPUs with AMX / AVX512-BF16")
     p.set_defaults(func=cmd_homography)
+
+    p = bench.add_parser("sfm", help="scenes of images (+ cameras.json): COLMAP sparse reconstruction (Table III)")
+    p.add_argument("root", help="a scene folder or a folder of scenes (images/ [+ cameras.json] each)")
+    common(p, "20000,2048", 3, str, "comma-separated keypoint budgets (paper: 20000)")
+    p.set_defaults(methods="sobelnet,sobelnet-paper,sift,aliked-n16")
+    p.add_argument("--verbose", action="store_true", help="COLMAP's own log lines")
+    p.set_defaults(func=cmd_sfm)
+
+    p = bench.add_parser("memory", help="peak resident memory of one extract() on large images (fresh process)")
+    p.add_argument("--sizes", default="10000x10000", help="WxH list")
+    p.add_argument("--configs", default="fast", help="comma-separated: fast, paper")
+    p.add_argument("--max-keypoints", type=int, default=2048)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--whole", action="store_true", help="also the whole-image paths (no strips), for comparison")
+    p.add_argument("--out", default="bench_out", help="folder for memory.json")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_memory)
 
     p = bench.add_parser("make-val", help="validation benchmark: HPatches-style sequences from held-out photos")
     p.add_argument("root", help="the training photo folder (its held-out split is used)")

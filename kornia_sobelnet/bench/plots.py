@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["plot_mma", "plot_speed_accuracy", "plot_training_log"]
+__all__ = ["plot_mma", "plot_speed_accuracy", "plot_training_log", "plot_sfm_models"]
 
 
 def _plt():
@@ -91,3 +91,50 @@ def plot_training_log(csv_paths: list[str | Path], keys: list[str], path: str | 
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return [path]
+
+
+def plot_sfm_models(results: list, path: Path) -> Path | None:
+    """Top views (x-z of the ground-truth frame where known) of each sparse model: points, estimated camera
+    centres (aligned to the ground truth) and the true centres; one row per scene, one column per method."""
+    plt = _plt()
+    if plt is None or not results:
+        return None
+    import numpy as np
+
+    from .sfm import align_to_truth
+
+    scenes = list(dict.fromkeys(r.scene for r in results))
+    methods = list(dict.fromkeys(f"{r.method} ({r.keypoints} kp)" for r in results))
+    fig, axes = plt.subplots(len(scenes), len(methods), figsize=(3.2 * len(methods), 3.0 * len(scenes)),
+                             squeeze=False)
+    for ax in axes.ravel():
+        ax.set_axis_off()
+    for r in results:
+        ax = axes[scenes.index(r.scene)][methods.index(f"{r.method} ({r.keypoints} kp)")]
+        ax.set_axis_on()
+        ax.set_title(f"{r.scene}\n{r.method} ({r.keypoints} kp): {r.registered}/{r.num_images} img", fontsize=7)
+        m = r.model
+        if not m or not len(m["points"]):
+            ax.text(0.5, 0.5, "no model", ha="center", va="center", transform=ax.transAxes)
+            continue
+        pts, cen, true = m["points"], m["centres"], m["true_centres"]
+        sim = align_to_truth(m["poses"], m["true_poses"])
+        if sim is not None:  # in the ground-truth frame
+            s, rot, t = sim
+            pts = (s * (rot @ pts.T)).T + t
+            cen = {n: s * rot @ c + t for n, c in cen.items()}
+        c = np.stack(list(cen.values()))
+        lo, hi = np.percentile(pts, 2, axis=0), np.percentile(pts, 98, axis=0)
+        keep = np.all((pts >= lo) & (pts <= hi), axis=1)
+        ax.scatter(pts[keep, 0], pts[keep, 2], s=0.3, c="0.35", alpha=0.5, rasterized=True)
+        ax.scatter(c[:, 0], c[:, 2], s=14, c="tab:red", marker="^", label="cameras")
+        if true and sim is not None:
+            tc = np.stack(list(true.values()))
+            ax.scatter(tc[:, 0], tc[:, 2], s=22, facecolors="none", edgecolors="tab:blue", label="ground truth")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.tick_params(labelsize=6)
+    axes[0][0].legend(fontsize=6, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
