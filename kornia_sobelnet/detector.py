@@ -15,7 +15,7 @@ from torch import nn
 from .ops import check_image, row_strips, strict_local_maxima
 from .sobelnet import SobelNet
 
-__all__ = ["Keypoints", "detect_keypoints", "detect_with_conf", "normalize_scores", "SobelNetDetector",
+__all__ = ["Keypoints", "detect_keypoints", "detect_with_conf", "edge_like", "normalize_scores", "SobelNetDetector",
            "detector_default_conf"]
 
 detector_default_conf: dict[str, Any] = {
@@ -23,7 +23,8 @@ detector_default_conf: dict[str, Any] = {
     "nms_size": 5,  # measured best on ../shared/data/homography (paper: 15 on HPatches, 3 on FM-Bench / ETH)
     "score_ratio": 0.001,  # zero scores below ratio * max (per image), Sec. III.A
     "border": 8,  # px removed on each side
-    "subpixel": True,  # quadratic refinement of the integer peak
+    "subpixel": "quadratic",  # refinement of the integer peak: quadratic (2-D Newton step) | parabola | False
+    "edge_ratio": 0.0,  # > 0: drop peaks whose score-map Hessian is edge-like (SIFT's test, r = edge_ratio); 0 = off
     "laf_scale": 16.0,  # scale written into the LAFs (SobelNet is single-scale)
 }
 
@@ -42,10 +43,9 @@ def normalize_scores(score: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
     return score / m.view(-1, 1, 1, 1)
 
 
-def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int, scale: torch.Tensor) -> torch.Tensor:
-    """Per-axis parabola through the peak and its two neighbours (replicated at the border); offsets clamped to
-    [-0.5, 0.5]. Only the 5 values per keypoint are gathered, each divided by its image's ``scale`` (B,): the
-    values of the normalised map without building it."""
+def _gather(score: torch.Tensor, idx: torch.Tensor, w: int, scale: torch.Tensor):
+    """``at(dy, dx)``: the values at ``idx`` (B, K) shifted by (dy, dx) (replicated at the border), divided by each
+    image's ``scale`` (B,): the normalised map's values without building it."""
     h = score.shape[-2]
     flat = score.reshape(score.shape[0], -1)
     y, x = idx // w, idx % w
@@ -54,14 +54,35 @@ def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int, scale: tor
     def at(dy: int, dx: int) -> torch.Tensor:
         return flat.gather(1, (y + dy).clamp(0, h - 1) * w + (x + dx).clamp(0, w - 1)) / scale
 
+    return at
+
+
+def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int, scale: torch.Tensor,
+                      mode: str = "quadratic") -> torch.Tensor:
+    """Sub-pixel offsets (B, K, 2) of the peaks at ``idx``, clamped to [-0.5, 0.5].
+
+    ``quadratic`` (default): one Newton step of the 2-D Taylor expansion over the 3x3 neighbourhood,
+    ``-H^{-1} g`` with central differences (the refinement of SIFT, Lowe 2004, Sec. 4), falling back to no shift
+    where the Hessian is not negative definite. ``parabola``: a 1-D parabola per axis (ignores the cross term).
+    Chosen on the validation benchmark (docs/results.md: localisation)."""
+    at = _gather(score, idx, w, scale)
     c = at(0, 0)
-    offs = []
-    for (a1, a2) in (((0, -1), (0, 1)), ((-1, 0), (1, 0))):
-        lo, hi = at(*a1), at(*a2)
-        den = lo - 2 * c + hi
-        off = torch.where(den < 0, 0.5 * (lo - hi) / den.clamp(max=-1e-12), torch.zeros_like(c))
-        offs.append(off.clamp(-0.5, 0.5))
-    return torch.stack(offs, dim=-1)
+    lx, hx, ly, hy = at(0, -1), at(0, 1), at(-1, 0), at(1, 0)
+    dxx, dyy = lx - 2 * c + hx, ly - 2 * c + hy
+    if mode == "parabola":
+        offs = [torch.where(d < 0, 0.5 * (lo - hi) / d.clamp(max=-1e-12), torch.zeros_like(c))
+                for d, lo, hi in ((dxx, lx, hx), (dyy, ly, hy))]
+        return torch.stack(offs, dim=-1).clamp(-0.5, 0.5)
+    if mode != "quadratic":
+        raise ValueError(f"subpixel must be 'quadratic', 'parabola', True or False, got {mode!r}")
+    gx, gy = 0.5 * (hx - lx), 0.5 * (hy - ly)
+    dxy = 0.25 * (at(1, 1) - at(1, -1) - at(-1, 1) + at(-1, -1))
+    det = dxx * dyy - dxy * dxy
+    ok = (dxx < 0) & (det > 1e-12)
+    inv = 1.0 / torch.where(ok, det, torch.ones_like(det))
+    ox = torch.where(ok, -(dyy * gx - dxy * gy) * inv, torch.zeros_like(c))
+    oy = torch.where(ok, -(dxx * gy - dxy * gx) * inv, torch.zeros_like(c))
+    return torch.stack([ox, oy], dim=-1).clamp(-0.5, 0.5)
 
 
 #: Score maps above this many pixels are thresholded and NMS-ed in row strips (same keypoints, bit for bit): the
@@ -95,6 +116,22 @@ def _survivors(score: torch.Tensor, scale: torch.Tensor, nms_size: int, score_ra
     return [(torch.cat([c for c, _ in f]), torch.cat([v for _, v in f])) for f in found]
 
 
+def edge_like(score: torch.Tensor, idx: torch.Tensor, ratio: float) -> torch.Tensor:
+    r"""Mask of the peaks at flat indices ``idx`` (B, K) of ``score`` (B, 1, H, W) that lie on an edge rather than
+    a corner: the principal-curvature test of SIFT (Lowe 2004, Sec. 4.1) on the score map's 2x2 Hessian
+    :math:`H` (central differences), edge-like where :math:`\det H \le 0` or
+    :math:`\operatorname{tr}(H)^2 / \det H \ge (r + 1)^2 / r`. Along an edge a peak can slide, so its position
+    repeats only to a few pixels; rejecting such peaks is a localisation choice (docs/results.md)."""
+    at = _gather(score, idx, score.shape[-1], score.new_ones(score.shape[0]))
+    c = at(0, 0)
+    dxx = at(0, 1) + at(0, -1) - 2 * c
+    dyy = at(1, 0) + at(-1, 0) - 2 * c
+    dxy = 0.25 * (at(1, 1) - at(1, -1) - at(-1, 1) + at(-1, -1))
+    det = dxx * dyy - dxy * dxy
+    tr = dxx + dyy
+    return (det <= 0) | (tr * tr * ratio >= (ratio + 1) ** 2 * det)
+
+
 def _top_survivors(found: list[tuple[torch.Tensor, torch.Tensor]], k: int, like: torch.Tensor
                    ) -> tuple[torch.Tensor, torch.Tensor]:
     """The ``k`` largest survivors of each image (:func:`_survivors`), sorted descending, with their flat indices;
@@ -115,7 +152,8 @@ def detect_keypoints(
     nms_size: int = 5,
     score_ratio: float = 0.001,
     border: int = 8,
-    subpixel: bool = True,
+    subpixel: bool | str = "quadratic",
+    edge_ratio: float = 0.0,
 ) -> Keypoints:
     r"""Keypoints of a score map: ``score < ratio * max`` zeroed per image, strict NMS, border removal, top-k.
 
@@ -128,7 +166,9 @@ def detect_keypoints(
         nms_size: odd NMS window (strict maxima survive).
         score_ratio: relative threshold in [0, 1).
         border: pixels removed at each image side.
-        subpixel: refine each peak with a per-axis parabola.
+        subpixel: refine each peak: ``"quadratic"`` (or True) the 2-D Taylor step, ``"parabola"`` one parabola per
+            axis, False none (:func:`_subpixel_offsets`).
+        edge_ratio: > 0 drops edge-like peaks (:func:`edge_like`) before the top-k; 0 keeps every peak.
 
     Shape:
         - score: :math:`(B, 1, H, W)`
@@ -147,11 +187,15 @@ def detect_keypoints(
     no_contrast = (score.flatten(1).amax(dim=1) / scale - score.flatten(1).amin(dim=1) / scale) <= 1e-5
     found = _survivors(score, scale, nms_size, score_ratio, border, DETECT_STRIP_PIXELS)
     found = [(c[:0], v[:0]) if flat else (c, v) for (c, v), flat in zip(found, no_contrast.tolist())]
+    if edge_ratio > 0:
+        found = [(c[keep], v[keep]) for b, (c, v) in enumerate(found)
+                 for keep in [~edge_like(score[b : b + 1], c[None], edge_ratio)[0]]]
     vals, idx = _top_survivors(found, num_features, score)
     mask = vals > 0
     xy = torch.stack([idx % w, idx // w], dim=-1).to(score.dtype)
     if subpixel:
-        xy = xy + _subpixel_offsets(score, idx, w, scale).to(score.dtype)
+        mode = "quadratic" if subpixel is True else subpixel
+        xy = xy + _subpixel_offsets(score, idx, w, scale, mode).to(score.dtype)
     xy = xy * mask[..., None]
     vals = vals * mask
     return Keypoints(xy, vals, mask)
@@ -160,7 +204,7 @@ def detect_keypoints(
 def detect_with_conf(score: torch.Tensor, conf: dict[str, Any]) -> Keypoints:
     """:func:`detect_keypoints` with the detection options of a :data:`detector_default_conf`-style dict."""
     return detect_keypoints(score, conf["num_features"], conf["nms_size"], conf["score_ratio"], conf["border"],
-                            conf["subpixel"])
+                            conf["subpixel"], conf.get("edge_ratio", 0.0))
 
 
 class SobelNetDetector(nn.Module):

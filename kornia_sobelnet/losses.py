@@ -49,6 +49,7 @@ __all__ = [
     "multiscale_gaussian_loss",
     "score_distillation_loss",
     "circle_loss",
+    "similarity_distillation_loss",
 ]
 
 
@@ -258,3 +259,28 @@ def circle_loss(sim: torch.Tensor, m: float = 0.1, gamma: float = 1.0) -> torch.
         logit_n = logit_n.masked_fill(eye, float("-inf"))
         losses.append(F.softplus(torch.logsumexp(logit_n, dim=1) + logit_p))
     return torch.cat(losses).mean()
+
+
+def similarity_distillation_loss(student: torch.Tensor, teacher: torch.Tensor, temperature: float = 0.1
+                                 ) -> torch.Tensor:
+    r"""Relational distillation of descriptors (not in the paper; the ``model.teacher`` option of issue 15).
+
+    With the student's similarity matrix :math:`S = f_0 f_1^T` and the teacher's :math:`T = t_0 t_1^T` over the
+    same N sampled point pairs (both (N, N), rows = view 0), each row and each column of :math:`T / \tau` and
+    :math:`S / \tau` is a distribution over candidate partners; the loss is the mean KL divergence
+    :math:`\mathrm{KL}(\mathrm{softmax}(T/\tau) \| \mathrm{softmax}(S/\tau))` over the 2N rows and columns.
+    The student learns *which points the teacher finds alike*, so the teacher's dimension (ALIKED / DISK 128,
+    XFeat 64) need not be DesNet's, and the loss is 0 exactly when the two matrices agree up to a per-row shift.
+
+    Shape:
+        - student, teacher: :math:`(N, N)` similarities (teacher: no gradient)
+        - Output: scalar
+    """
+    if student.shape != teacher.shape or student.dim() != 2:
+        raise ValueError(f"similarity matrices must have one 2-D shape, got {tuple(student.shape)} and "
+                         f"{tuple(teacher.shape)}")
+    t = teacher.detach() / temperature
+    s = student / temperature
+    rows = F.kl_div(F.log_softmax(s, dim=1), F.log_softmax(t, dim=1), log_target=True, reduction="batchmean")
+    cols = F.kl_div(F.log_softmax(s, dim=0).t(), F.log_softmax(t, dim=0).t(), log_target=True, reduction="batchmean")
+    return 0.5 * (rows + cols)

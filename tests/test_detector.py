@@ -36,6 +36,34 @@ class TestDetectKeypoints:
         kp = detect_keypoints(s, 1, 3, border=2, subpixel=True)
         torch.testing.assert_close(kp.xy[0, 0], torch.tensor([16.0 + 0.25 / 1.5, 16.0]))
 
+    def test_subpixel_quadratic_recovers_a_tilted_peak(self):
+        """A 2-D quadratic peak with a cross term: the Newton step finds its vertex exactly (central differences
+        are exact for quadratics); one parabola per axis, which ignores the cross term, does not."""
+        y, x = torch.meshgrid(torch.arange(32.0), torch.arange(32.0), indexing="ij")
+        x0, y0 = 16.3, 15.8
+        s = (10.0 - (x - x0) ** 2 - 0.8 * (y - y0) ** 2 - 0.9 * (x - x0) * (y - y0)).clamp_min(0)[None, None]
+        quad = detect_keypoints(s, 1, 3, border=2, subpixel="quadratic").xy[0, 0]
+        para = detect_keypoints(s, 1, 3, border=2, subpixel="parabola").xy[0, 0]
+        torch.testing.assert_close(quad, torch.tensor([x0, y0]), atol=1e-4, rtol=0)
+        assert (para - torch.tensor([x0, y0])).norm() > 0.1
+        assert torch.equal(detect_keypoints(s, 1, 3, border=2, subpixel=True).xy, quad[None, None])
+        with pytest.raises(ValueError, match="subpixel"):
+            detect_keypoints(s, 1, 3, border=2, subpixel="cubic")
+
+    def test_edge_ratio_drops_ridges_keeps_blobs(self):
+        """SIFT's principal-curvature test on the score map: a peak on a long ridge is edge-like, a round one not."""
+        from kornia_sobelnet.detector import edge_like
+
+        y, x = torch.meshgrid(torch.arange(40.0), torch.arange(40.0), indexing="ij")
+        blob = torch.exp(-((x - 10) ** 2 + (y - 10) ** 2) / 8)
+        ridge = torch.exp(-((y - 30) ** 2) / 8 - ((x - 25) ** 2) / 800)  # elongated along x
+        s = (blob + ridge)[None, None]
+        idx = torch.tensor([[10 * 40 + 10, 30 * 40 + 25]])
+        assert edge_like(s, idx, 10.0).tolist() == [[False, True]]
+        assert detect_keypoints(s, 5, 5, border=2).mask.sum() == 2
+        kp = detect_keypoints(s, 5, 5, border=2, edge_ratio=10.0)
+        assert kp.mask.sum() == 1 and kp.xy[0, 0].round().tolist() == [10.0, 10.0]
+
     def test_flat_map_gives_no_keypoints(self):
         kp = detect_keypoints(torch.zeros(2, 1, 40, 40), 10, 5)
         assert kp.mask.sum() == 0
@@ -139,3 +167,27 @@ def test_detection_in_strips_is_bit_identical(monkeypatch, nms_size):
         out = detect_keypoints(score, 500, nms_size, 0.01, 8)
         for a, b in zip(out, ref):
             assert torch.equal(a, b)
+
+
+def test_rendered_polygons_have_their_corners_where_drawn():
+    from kornia_sobelnet.bench.corners import render_polygons
+
+    img, corners = render_polygons(0, polygons=1)
+    assert img.shape == (1, 1, 240, 320) and 3 <= len(corners) <= 5
+    assert img.min() >= 0 and img.max() <= 1
+    x, y = corners[:, 0].mean().round().long(), corners[:, 1].mean().round().long()
+    assert abs(float(img[0, 0, y, x]) - 0.5) > 0.02  # the polygon's inside differs from the background
+
+
+def test_gaussian_loss_training_taught_the_paper_sobelnet_corners():
+    """Issue 15's check on images with known corners: the shipped `paper` SobelNet (trained with the Gaussian loss)
+    puts many of its keypoints on polygon vertices, untrained ones (two seeds) almost none. (The shipped `fast`
+    SobelNet, distilled from it, does not beat its untrained versions here: docs/results.md, "Localisation".)"""
+    from kornia_sobelnet.bench.corners import corner_scores
+
+    trained = corner_scores(SobelNet(pretrained=True, config="paper").eval(), images=6)
+    assert trained.precision > 0.25
+    for seed in (0, 1):
+        torch.manual_seed(seed)
+        untrained = corner_scores(SobelNet(config="paper").eval(), images=6)
+        assert trained.precision > 5 * untrained.precision + 0.05

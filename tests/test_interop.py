@@ -141,7 +141,7 @@ def test_sfm_reconstructs_a_synthetic_scene_and_aligns_it(tmp_path):
     assert res.inlier_matches <= res.raw_matches
     assert res.centre_error < 0.01 and res.rotation_error < 0.5  # metres (the truth's units), degrees
     header, rows = summarize_sfm([res])
-    assert header[3] == "#reg. images" and rows[0][3] == 6
+    assert header[4] == "#reg. images" and rows[0][4] == 6
     assert (tmp_path / "work" / "database.db").is_file()
 
 

@@ -202,3 +202,21 @@ class TestScoreDistillation:
         valid[..., :4, :] = 1.0
         score_distillation_loss(xs, xt, valid=valid).backward()
         assert bool(torch.isfinite(xs.grad).all()) and float(xs.grad[..., 4:, :].abs().sum()) == 0.0
+
+
+def test_similarity_distillation_loss():
+    from kornia_sobelnet.losses import similarity_distillation_loss
+
+    torch.manual_seed(0)
+    t = torch.nn.functional.normalize(torch.randn(12, 64), dim=1)
+    t_sim = t @ t.T
+    assert float(similarity_distillation_loss(t_sim, t_sim)) == pytest.approx(0.0, abs=1e-6)
+    assert float(similarity_distillation_loss(t_sim + 0.3, t_sim)) == pytest.approx(0.0, abs=1e-5)  # shift-free
+    s0 = torch.nn.functional.normalize(torch.randn(12, 128), dim=1).requires_grad_(True)
+    s1 = torch.nn.functional.normalize(torch.randn(12, 128), dim=1)
+    loss = similarity_distillation_loss(s0 @ s1.T, t_sim)  # unrelated points: the teacher's partners are not found
+    assert float(loss) > 1.0
+    loss.backward()
+    assert s0.grad is not None and torch.isfinite(s0.grad).all()
+    with pytest.raises(ValueError, match="one"):
+        similarity_distillation_loss(torch.zeros(3, 3), torch.zeros(4, 4))

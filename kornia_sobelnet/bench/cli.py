@@ -43,6 +43,8 @@ def _build(names: list[str], args) -> tuple[list, dict[str, str]]:
                                               precision=getattr(args, "precision", "fp32")))
         except PeerUnavailable as e:
             skipped[n] = str(e)
+    if not extractors:
+        raise ValueError("no method could be built: " + "; ".join(f"{k}: {v}" for k, v in skipped.items()))
     return extractors, skipped
 
 
@@ -202,7 +204,7 @@ def cmd_sfm(args) -> None:
                 for scene, images in scene_images.items():
                     bar.set_postfix_str(f"{ex.name} / {scene}")
                     results.append(reconstruct(ex, images, out / "sfm" / f"{n_kp}" / scene / ex.name, scene,
-                                               args.threads, lambda: bar.update(1), u8))
+                                               args.threads, lambda: bar.update(1), u8, budget=n_kp))
     print(_header(args, "sfm"))
     print(f"{len(scenes)} scene(s) from {root}; max {args.max_keypoints} keypoints, NMS {args.nms_size} (SobelNet); "
           "exhaustive pairs, mutual NN + ratio 0.9; pycolmap verification + incremental mapping (largest model); "

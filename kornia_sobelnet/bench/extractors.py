@@ -13,7 +13,6 @@ built raises :class:`PeerUnavailable` with the reason, and the benchmarks report
 
 from __future__ import annotations
 
-import importlib.util
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -131,13 +130,14 @@ def _kornia_sift(n: int, **_) -> Callable:
 
 
 def _package_file(package: str, *parts: str) -> Path:
-    spec = importlib.util.find_spec(package)
-    if spec is None or not spec.submodule_search_locations:
-        raise PeerUnavailable(f"{package} is not installed: pip install {package.replace('_', '-')}")
-    path = Path(list(spec.submodule_search_locations)[0]).joinpath(*parts)
-    if not path.is_file():
-        raise PeerUnavailable(f"{package} has no {'/'.join(parts)}")
-    return path
+    """:func:`kornia_sobelnet.peers.package_file`, raising :class:`PeerUnavailable` (a skipped benchmark row)."""
+    from ..errors import MissingExtraError
+    from ..peers import package_file
+
+    try:
+        return package_file(package, *parts)
+    except MissingExtraError as e:
+        raise PeerUnavailable(str(e)) from None
 
 
 def _xfeat(n: int, **_) -> Callable:

@@ -22,7 +22,8 @@ import torch
 from .extractors import Features, PeerUnavailable, _package_file
 from .matching import mutual_nn
 
-__all__ = ["LIGHTGLUE_WEIGHTS", "offline_lightglue", "offline_loftr", "lightglue_match", "PairResult",
+__all__ = ["LIGHTGLUE_WEIGHTS", "offline_lightglue", "offline_loftr", "lightglue_match", "descriptor_match",
+           "PairResult",
            "compare_pair", "corner_error", "mma_curve"]
 
 #: features -> (package, path in the package) of the LightGlue weights each peer ships.
@@ -127,15 +128,30 @@ class PairResult:
     inlier_mask: np.ndarray
 
 
+MATCHER_LABELS = {"mnn": "mutual NN", "smnn": "SMNN 0.95"}
+
+
+def descriptor_match(f0: Features, f1: Features, mode: str = "mnn") -> tuple[torch.Tensor, str]:
+    """(K, 2) pairs and a label: kornia's ``DescriptorMatcher`` (``mnn`` or ``smnn`` 0.95) for float descriptors,
+    mutual NN in Hamming distance for binary ones (ORB)."""
+    from ..matching import match_descriptors
+
+    if mode not in MATCHER_LABELS:
+        raise ValueError(f"matcher must be one of {sorted(MATCHER_LABELS)} or a LightGlue matcher, got {mode!r}")
+    if f0.binary:
+        return mutual_nn(f0, f1), "mutual NN (Hamming)"
+    return match_descriptors(f0.descriptors.float(), f1.descriptors.float(), mode, 0.95).long(), MATCHER_LABELS[mode]
+
+
 def compare_pair(name: str, extract, match: str | object, img0: np.ndarray, img1: np.ndarray,
                  h_gt: np.ndarray) -> PairResult:
-    """Extract both 8-bit images, match with ``"mnn"`` or a LightGlue matcher, fit a homography (OpenCV RANSAC,
+    """Extract both 8-bit images, match with ``"mnn"`` / ``"smnn"`` (:func:`descriptor_match`) or a LightGlue matcher, fit a homography (OpenCV RANSAC,
     3 px) and score it against ``h_gt``: the numbers of one row of the notebook's table."""
     t0 = time.perf_counter()
     f0, f1 = extract(img0), extract(img1)
     t1 = time.perf_counter()
-    if match == "mnn":
-        pairs, label = mutual_nn(f0, f1), "mutual NN"
+    if isinstance(match, str):
+        pairs, label = descriptor_match(f0, f1, match)
     else:
         pairs, label = lightglue_match(match, f0, f1, img0.shape[:2], img1.shape[:2]), "LightGlue"
     t2 = time.perf_counter()

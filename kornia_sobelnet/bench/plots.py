@@ -95,7 +95,8 @@ def plot_training_log(csv_paths: list[str | Path], keys: list[str], path: str | 
 
 def plot_sfm_models(results: list, path: Path) -> Path | None:
     """Top views (x-z of the ground-truth frame where known) of each sparse model: points, estimated camera
-    centres (aligned to the ground truth) and the true centres; one row per scene, one column per method."""
+    centres (aligned to the ground truth) and the true centres; one row per (scene, budget), one column per
+    method."""
     plt = _plt()
     if plt is None or not results:
         return None
@@ -103,16 +104,18 @@ def plot_sfm_models(results: list, path: Path) -> Path | None:
 
     from .sfm import align_to_truth
 
-    scenes = list(dict.fromkeys(r.scene for r in results))
-    methods = list(dict.fromkeys(f"{r.method} ({r.keypoints} kp)" for r in results))
+    scenes = list(dict.fromkeys((r.scene, r.budget) for r in results))
+    methods = list(dict.fromkeys(r.method for r in results))
     fig, axes = plt.subplots(len(scenes), len(methods), figsize=(3.2 * len(methods), 3.0 * len(scenes)),
                              squeeze=False)
     for ax in axes.ravel():
         ax.set_axis_off()
     for r in results:
-        ax = axes[scenes.index(r.scene)][methods.index(f"{r.method} ({r.keypoints} kp)")]
+        ax = axes[scenes.index((r.scene, r.budget))][methods.index(r.method)]
         ax.set_axis_on()
-        ax.set_title(f"{r.scene}\n{r.method} ({r.keypoints} kp): {r.registered}/{r.num_images} img", fontsize=7)
+        budget = "" if r.budget is None else f"budget {r.budget}, "
+        ax.set_title(f"{r.scene}: {r.method}\n({budget}{r.keypoints} kp / img): {r.registered}/{r.num_images} img, "
+                     f"{r.points} pts", fontsize=7)
         m = r.model
         if not m or not len(m["points"]):
             ax.text(0.5, 0.5, "no model", ha="center", va="center", transform=ax.transAxes)

@@ -66,6 +66,7 @@ class SfmResult:
     centre_error: float | None = None  # median, scene units, after the similarity alignment
     rotation_error: float | None = None  # median, degrees
     seconds: float = 0.0
+    budget: int | None = None  # the keypoint budget asked for (--max-keypoints)
     note: str = ""
     model: dict = field(default_factory=dict, repr=False)  # points (P, 3) + centres for the plots
 
@@ -166,7 +167,7 @@ def _largest_model(models: dict):
 
 
 def reconstruct(extractor: Extractor, images: list[SceneImage], work: Path, scene: str, threads: int = 2,
-                progress=lambda: None, images_u8: dict | None = None) -> SfmResult:
+                progress=lambda: None, images_u8: dict | None = None, budget: int | None = None) -> SfmResult:
     """Features, matches, COLMAP database, verification and mapping of one scene for one method (in ``work``)."""
     import pycolmap
 
@@ -182,7 +183,7 @@ def reconstruct(extractor: Extractor, images: list[SceneImage], work: Path, scen
     pairs = list(itertools.combinations(names, 2))
     matches = _match_all(feats, pairs, progress)
     res = SfmResult(extractor.name, scene, round(float(np.mean([feats[n].keypoints.shape[0] for n in names]))),
-                    len(images), raw_matches=int(sum(len(m) for m in matches.values())))
+                    len(images), raw_matches=int(sum(len(m) for m in matches.values())), budget=budget)
     db_path = work / "database.db"
     cameras = {im.name: CameraPrior(im.size[0], im.size[1], im.K) for im in images}
     write_colmap_database(db_path, cameras, {n: feats[n].keypoints for n in names}, matches, single_camera=True,
@@ -236,7 +237,7 @@ def reconstruct(extractor: Extractor, images: list[SceneImage], work: Path, scen
 
 def summarize_sfm(results: list[SfmResult]) -> tuple[list[str], list[list]]:
     """(header, rows) of the Table III counterpart: one row per (scene, method)."""
-    header = ["scene", "method", "kp / image"] + [h for _, h in SFM_COLUMNS] + ["s"]
+    header = ["scene", "method", "budget", "kp / image"] + [h for _, h in SFM_COLUMNS] + ["s"]
     rows = []
     for r in results:
         vals = []
@@ -244,7 +245,7 @@ def summarize_sfm(results: list[SfmResult]) -> tuple[list[str], list[list]]:
             v = getattr(r, key)
             vals.append("-" if v is None else f"{v:.4g}" if key.endswith("_error") and key != "reproj_error"
                         else v)
-        rows.append([r.scene, r.method, r.keypoints] + vals + [r.seconds])
+        rows.append([r.scene, r.method, "-" if r.budget is None else r.budget, r.keypoints] + vals + [r.seconds])
     return header, rows
 
 

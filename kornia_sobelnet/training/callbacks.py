@@ -83,7 +83,11 @@ class LastCheckpoint(ModelCheckpoint):
     """
 
     def __init__(self, dirpath: str, every_n_train_steps: int = 50, handle_signals: bool = True) -> None:
-        super().__init__(dirpath=dirpath, save_top_k=0, save_last=True, every_n_train_steps=every_n_train_steps)
+        # enable_version_counter=False: a last.ckpt this callback did not write itself (an older version's, or one
+        # copied in) is the state the run resumed from, so it is replaced -- not kept beside a new last-v1.ckpt,
+        # which the next resume would never find
+        super().__init__(dirpath=dirpath, save_top_k=0, save_last=True, every_n_train_steps=every_n_train_steps,
+                         enable_version_counter=False)
         self.handle_signals = handle_signals
         self._signal: int | None = None
         self._previous: dict[int, object] = {}

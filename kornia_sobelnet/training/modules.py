@@ -12,7 +12,7 @@ import torch.nn.functional as F
 from ..data.sampling import sample_positions
 from ..desnet import DesNet
 from ..detector import detect_keypoints, normalize_scores
-from ..losses import circle_loss, multiscale_gaussian_loss, score_distillation_loss
+from ..losses import circle_loss, multiscale_gaussian_loss, score_distillation_loss, similarity_distillation_loss
 from ..metrics import match_errors, mutual_nn_pairs, repeatability
 from ..ops import sample_descriptors
 from ..sobelnet import SobelNet
@@ -146,13 +146,20 @@ class DescriptorModule(_Stage):
             mode = candidates | random).
         loss: circle loss ``m`` and ``gamma`` (paper: 0.1 and 1).
         val: detection settings for ``val/mma3`` (num_features, nms_size, threshold, border).
+        teacher: optional frozen descriptor teacher (not in the paper): a name of
+            :data:`~kornia_sobelnet.training.teachers.TEACHERS` (``aliked-n16``, ``disk``, ``xfeat``; weights from
+            the peers' installed packages, never downloaded) or a module with ``describe(grey, xy)``.
+        circle_weight, distill_weight: the total is ``circle_weight * circle + distill_weight * distillation``
+            (:func:`~kornia_sobelnet.losses.similarity_distillation_loss`, temperature ``distill_temperature``).
     """
 
     def __init__(self, net: DesNet, optimizer: Callable, detector: SobelNet | None = None,
                  scheduler: Callable | None = None, sampling: dict[str, Any] | None = None,
-                 loss: dict[str, Any] | None = None, val: dict[str, Any] | None = None) -> None:
+                 loss: dict[str, Any] | None = None, val: dict[str, Any] | None = None,
+                 teacher: Any = None, circle_weight: float = 1.0, distill_weight: float = 1.0,
+                 distill_temperature: float = 0.1) -> None:
         super().__init__(optimizer, scheduler)
-        self.save_hyperparameters(ignore=["net", "detector", "optimizer", "scheduler"], logger=False)
+        self.save_hyperparameters(ignore=["net", "detector", "optimizer", "scheduler", "teacher"], logger=False)
         self.net = net.train()  # a warm-started (pretrained) net arrives in eval mode
         if detector is None:
             warnings.warn("no trained SobelNet given (detector_weights=PATH): keypoint candidates come from a "
@@ -162,17 +169,30 @@ class DescriptorModule(_Stage):
         self.sampling = {"n": 40, "min_distance": 7.0, "alpha": 0.1, "mode": "candidates", **(sampling or {})}
         self.loss_conf = {"m": 0.1, "gamma": 1.0, **(loss or {})}
         self.val_conf = {"num_features": 512, "nms_size": 5, "threshold": 3.0, "border": 8, **(val or {})}
+        if isinstance(teacher, str):
+            from .teachers import build_teacher
 
-    def train(self, mode: bool = True):  # the frozen detector always stays in eval mode
+            teacher = build_teacher(teacher)
+        self.teacher = teacher
+        self.circle_weight = float(circle_weight)
+        self.distill_weight = float(distill_weight) if teacher is not None else 0.0
+        self.distill_temperature = float(distill_temperature)
+        if self.circle_weight <= 0 and self.distill_weight <= 0:
+            raise ValueError("nothing to train: circle_weight is 0 and there is no teacher (model.teacher=...) with a "
+                             "positive distill_weight")
+
+    def train(self, mode: bool = True):  # the frozen detector (and teacher) always stay in eval mode
         super().train(mode)
         self.detector.eval()
+        if self.teacher is not None:
+            self.teacher.eval()
         return self
 
-    def _pair_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+    def _pair_loss(self, batch: dict[str, torch.Tensor], stage: str = "train") -> torch.Tensor:
         with torch.no_grad():
             score0 = normalize_scores(self.detector(batch["image0"]))
         d0, d1 = self.net(batch["image0"]), self.net(batch["image1"])
-        losses = []
+        circles, distills = [], []
         for b in range(d0.shape[0]):
             xy0 = sample_positions(score0[b, 0].cpu(), batch["valid0"][b, 0].cpu(), **self.sampling).to(d0)
             if xy0.shape[0] < 2:
@@ -182,10 +202,23 @@ class DescriptorModule(_Stage):
             xy1 = xy1[:, :2] / xy1[:, 2:]
             f0 = sample_descriptors(d0[b : b + 1], xy0[None], self.net.stride)[0]
             f1 = sample_descriptors(d1[b : b + 1], xy1[None], self.net.stride)[0]
-            losses.append(circle_loss(f0 @ f1.T, **self.loss_conf))
-        if not losses:
+            sim = f0 @ f1.T
+            circles.append(circle_loss(sim, **self.loss_conf))
+            if self.distill_weight > 0:
+                t0 = self.teacher.describe(batch["image0"][b : b + 1], xy0[None])[0]
+                t1 = self.teacher.describe(batch["image1"][b : b + 1], xy1[None])[0]
+                distills.append(similarity_distillation_loss(sim, t0 @ t1.T, self.distill_temperature))
+        if not circles:
             return d0.sum() * 0.0
-        return torch.stack(losses).mean()
+        bs = d0.shape[0]
+        circle = torch.stack(circles).mean()
+        loss = self.circle_weight * circle
+        if distills:
+            distill = torch.stack(distills).mean()
+            self.log(f"{stage}/circle", circle, batch_size=bs, sync_dist=stage == "val")
+            self.log(f"{stage}/distill", distill, batch_size=bs, sync_dist=stage == "val")
+            loss = loss + self.distill_weight * distill
+        return loss
 
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
         loss = self._pair_loss(batch)
@@ -193,7 +226,7 @@ class DescriptorModule(_Stage):
         return loss
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
-        loss = self._pair_loss(batch)
+        loss = self._pair_loss(batch, "val")
         s0, s1 = self.detector(batch["image0"]), self.detector(batch["image1"])
         k0, k1 = _detect(s0, batch["valid0"], self.val_conf), _detect(s1, batch["valid1"], self.val_conf)
         d0 = sample_descriptors(self.net(batch["image0"]), k0.xy, self.net.stride)
