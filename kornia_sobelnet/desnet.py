@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .ops import check_image, graph_capture, sample_descriptors
+from .ops import check_dtype, check_image, graph_capture, sample_descriptors
 from .sobelnet import _conv_macs
 from .weights import PretrainedMixin, config_weights_name, resolve_config
 
@@ -86,6 +86,7 @@ class DesNet(PretrainedMixin, nn.Module):
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         check_image(image)
+        check_dtype(image, self)
         return self.forward_unchecked(image)
 
     def forward_unchecked(self, image: torch.Tensor) -> torch.Tensor:
@@ -114,6 +115,7 @@ class DesNet(PretrainedMixin, nn.Module):
         Images above ``tile_pixels`` pixels run in row strips (:meth:`_describe_in_strips`): the same descriptors
         without the whole dense map in memory (a 100 MP image needs a 1.6 GB first feature map otherwise)."""
         check_image(image)
+        check_dtype(image, self)
         h, w = image.shape[-2:]
         if h * w <= int(self.conf["tile_pixels"]) or graph_capture():
             return sample_descriptors(self.forward_unchecked(image), keypoints, self.stride)

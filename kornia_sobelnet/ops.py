@@ -18,6 +18,7 @@ __all__ = [
     "sobel_magnitude",
     "image_pyramid",
     "check_image",
+    "check_dtype",
     "to_gray_tensor",
     "sample_descriptors",
     "strict_local_maxima",
@@ -275,6 +276,24 @@ def check_image(image: torch.Tensor, name: str = "image", channels: int | None =
     if lo < value_range[0] - 1e-3 or hi > value_range[1] + 1e-3:
         raise ValueError(f"{name} values must be in [{value_range[0]:g}, {value_range[1]:g}], got min {lo:.3g}, "
                          f"max {hi:.3g}; divide 0..255 images by 255 (extract() takes uint8 as it is)")
+
+
+def _autocast_on(device_type: str) -> bool:
+    try:
+        return bool(torch.is_autocast_enabled(device_type))
+    except TypeError:  # torch < 2.4: no device argument
+        return bool(torch.is_autocast_enabled() or torch.is_autocast_cpu_enabled())
+
+
+def check_dtype(image: torch.Tensor, module: torch.nn.Module, name: str = "image") -> None:
+    """Raise a clear TypeError when a floating ``image`` and ``module``'s parameters differ in dtype (outside
+    autocast, which converts them itself), instead of torch's "Input type ... and bias type ... should be the same"
+    from inside a convolution."""
+    p = next(module.parameters(), None)
+    if p is None or image.dtype == p.dtype or _autocast_on(image.device.type):
+        return
+    raise TypeError(f"{name} dtype {image.dtype} does not match the network's {p.dtype}: pass {p.dtype} images "
+                    f"(image.to({p.dtype})) or convert the network (.to({image.dtype}))")
 
 
 ArrayLike = Union[np.ndarray, torch.Tensor]

@@ -11,6 +11,7 @@ from torch import nn
 
 from .ops import (
     bilinear_source_rows,
+    check_dtype,
     check_image,
     graph_capture,
     image_pyramid,
@@ -113,6 +114,7 @@ class SobelNet(PretrainedMixin, nn.Module):
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         check_image(image)
+        check_dtype(image, self)
         return self.forward_unchecked(image)
 
     def forward_unchecked(self, image: torch.Tensor) -> torch.Tensor:
@@ -122,6 +124,7 @@ class SobelNet(PretrainedMixin, nn.Module):
     def logits(self, image: torch.Tensor) -> torch.Tensor:
         """The score map before the final activation (``forward = activate(logits)``); used by distillation."""
         check_image(image)
+        check_dtype(image, self)
         return self.logits_unchecked(image)
 
     def activate(self, logits: torch.Tensor) -> torch.Tensor:

@@ -189,3 +189,19 @@ def test_demo_writes_into_outputs_by_default(tmp_path, monkeypatch, capsys):
     assert main(["demo", "--max-keypoints", "200"]) == 0
     assert (tmp_path / "outputs" / "demo_matches.png").is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["outputs"]
+
+
+@pytest.mark.parametrize("dtype", [torch.float16, torch.float64])
+def test_image_dtype_other_than_the_networks_is_a_clear_error(dtype):
+    """Found by the property test: a float16 / float64 batch reached a float32 convolution ("Input type (Half) and
+    bias type (float) should be the same"); now one TypeError that says what to convert."""
+    from kornia_sobelnet import DesNet, SobelNet, SobelNetDesNet
+
+    x = torch.rand(1, 1, 32, 32).to(dtype)
+    for call in (SobelNet().eval(), DesNet().eval(), SobelNetDesNet(pretrained=False, num_features=8).eval(),
+                 lambda t: DesNet().eval().describe(t, torch.zeros(1, 2, 2))):
+        with pytest.raises(TypeError, match=f"{dtype} does not match the network's torch.float32"):
+            call(x)
+    with torch.autocast("cpu", dtype=torch.bfloat16):  # autocast converts by itself: no error
+        assert SobelNet().eval()(torch.rand(1, 1, 32, 32)).shape == (1, 1, 32, 32)
+    assert SobelNet().eval().to(dtype)(x).dtype == dtype  # a converted network takes its own dtype
