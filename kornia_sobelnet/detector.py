@@ -57,6 +57,12 @@ def _gather(score: torch.Tensor, idx: torch.Tensor, w: int, scale: torch.Tensor)
     return at
 
 
+def _cross_derivative(at) -> torch.Tensor:
+    """The mixed second derivative of the score at the gathered peaks (central differences), for the 2x2 Hessian
+    of the sub-pixel step and of the edge test."""
+    return 0.25 * (at(1, 1) - at(1, -1) - at(-1, 1) + at(-1, -1))
+
+
 def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int, scale: torch.Tensor,
                       mode: str = "quadratic") -> torch.Tensor:
     """Sub-pixel offsets (B, K, 2) of the peaks at ``idx``, clamped to [-0.5, 0.5].
@@ -76,7 +82,7 @@ def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int, scale: tor
     if mode != "quadratic":
         raise ValueError(f"subpixel must be 'quadratic', 'parabola', True or False, got {mode!r}")
     gx, gy = 0.5 * (hx - lx), 0.5 * (hy - ly)
-    dxy = 0.25 * (at(1, 1) - at(1, -1) - at(-1, 1) + at(-1, -1))
+    dxy = _cross_derivative(at)
     det = dxx * dyy - dxy * dxy
     ok = (dxx < 0) & (det > 1e-12)
     inv = 1.0 / torch.where(ok, det, torch.ones_like(det))
@@ -126,7 +132,7 @@ def edge_like(score: torch.Tensor, idx: torch.Tensor, ratio: float) -> torch.Ten
     c = at(0, 0)
     dxx = at(0, 1) + at(0, -1) - 2 * c
     dyy = at(1, 0) + at(-1, 0) - 2 * c
-    dxy = 0.25 * (at(1, 1) - at(1, -1) - at(-1, 1) + at(-1, -1))
+    dxy = _cross_derivative(at)
     det = dxx * dyy - dxy * dxy
     tr = dxx + dyy
     return (det <= 0) | (tr * tr * ratio >= (ratio + 1) ** 2 * det)
@@ -182,9 +188,10 @@ def detect_keypoints(
     if not 0.0 <= score_ratio < 1.0:
         raise ValueError(f"score_ratio must be in [0, 1), got {score_ratio}")
     h, w = score.shape[-2:]
-    scale = score.flatten(1).amax(dim=1).clamp_min(1e-12)  # normalize_scores' divisor
+    lo, hi = score.flatten(1).aminmax(dim=1)
+    scale = hi.clamp_min(1e-12)  # normalize_scores' divisor
     # a flat map (no texture) has no peaks; max/min commute with the division by a positive scale
-    no_contrast = (score.flatten(1).amax(dim=1) / scale - score.flatten(1).amin(dim=1) / scale) <= 1e-5
+    no_contrast = (hi / scale - lo / scale) <= 1e-5
     found = _survivors(score, scale, nms_size, score_ratio, border, DETECT_STRIP_PIXELS)
     found = [(c[:0], v[:0]) if flat else (c, v) for (c, v), flat in zip(found, no_contrast.tolist())]
     if edge_ratio > 0:

@@ -161,6 +161,19 @@ class SobelNet(PretrainedMixin, nn.Module):
         block = self.levels[0 if self.conf["share_weights"] else i]
         return block(sobel_magnitude(level).contiguous(memory_format=self._memory_format))
 
+    def _margins(self) -> tuple[int, int]:
+        """(``r``, ``halo``): the extra feature rows the head reads on each side of a strip, and the extra image rows
+        a level's features read on each side (Sobel 3x3 + the level's convolutions)."""
+        r = self.conf["kernel_size"] // 2
+        return r, 1 + self.conf["num_layers"] * r
+
+    def _feature_rows(self, i: int, level: torch.Tensor, fa: int, fe: int) -> torch.Tensor:
+        """Rows ``fa..fe-1`` of level ``i``'s features, from the level rows they read (``halo`` around them):
+        padding at the slice's inner edges only reaches the halo rows, which are cropped."""
+        halo = self._margins()[1]
+        la, le = max(0, fa - halo), min(level.shape[-2], fe + halo)
+        return self._features(i, level[..., la:le, :])[..., fa - la : fe - la, :]
+
     def _strip_logits(self, full: list, coarse: torch.Tensor | None, h: int, w: int, tile: int) -> torch.Tensor:
         """The full-resolution level and the head for row strips of ~``tile`` pixels, concatenated: the same
         numbers as the whole image (to float rounding, tested), but the multi-channel full-resolution maps are
@@ -169,15 +182,13 @@ class SobelNet(PretrainedMixin, nn.Module):
         cache misses, docs/benchmarks.md). A strip reads ``halo`` extra
         image rows (the receptive field of the Sobel filter and the level's convolutions) around the head's ``r``
         extra feature rows; padding at a strip's inner edges only reaches those extra rows, which are cropped."""
-        r = self.conf["kernel_size"] // 2
-        halo = 1 + self.conf["num_layers"] * r
+        r, _ = self._margins()
         out = _StripOutput()
         for a, e in row_strips(h, w, tile):
             fa, fe = max(0, a - r), min(h, e + r)  # feature rows the head needs
-            la, le = max(0, fa - halo), min(h, fe + halo)  # image rows those need
             feats = None
             for i, level in full:
-                feats = _accumulate(feats, self._features(i, level[..., la:le, :])[..., fa - la : fe - la, :])
+                feats = _accumulate(feats, self._feature_rows(i, level, fa, fe))
             if coarse is not None:
                 feats = _accumulate(feats, coarse[..., fa:fe, :])
             out.add(self.head(feats)[..., a - fa : e - fa, :], a, h)
@@ -192,16 +203,14 @@ class SobelNet(PretrainedMixin, nn.Module):
         upsamples them to the strip (:func:`resize_rows`). Slower than the whole-image path (halo rows are
         computed twice), so it is kept for images whose whole-image maps would not fit in memory."""
         h, w = image.shape[-2:]
-        r = self.conf["kernel_size"] // 2
-        halo = 1 + self.conf["num_layers"] * r  # Sobel 3x3 + the level's convolutions
+        r, halo = self._margins()
         out = _StripOutput()
         for a, e in row_strips(h, w, tile):
             fa, fe = max(0, a - r), min(h, e + r)  # feature rows the head needs
             feats = None
             for i, s in enumerate(self.conf["scales"]):
                 if math.isclose(s, 1.0):
-                    la, le = max(0, fa - halo), min(h, fe + halo)
-                    f = self._features(i, image[..., la:le, :])[..., fa - la : fe - la, :]
+                    f = self._feature_rows(i, image, fa, fe)
                 else:
                     hl = pyramid_level_size(h, s)
                     y0, y1, _ = bilinear_source_rows(hl, h, fa, fe)

@@ -233,7 +233,7 @@ def cmd_memory(args) -> None:
         rows.append(measure_in_child(w, h, config, args.max_keypoints, args.threads, whole))
     print(_header(args, "memory") + f" | one extract() per fresh process, {args.threads} thread(s)")
     print(f"input: a textured 8-bit grey image; {args.max_keypoints} keypoints; before = the process before the call "
-          "(torch, networks, the 8-bit image); peak = the process's peak resident set (ru_maxrss)")
+          "(torch, networks, the 8-bit image); peak = the process's peak resident set (VmHWM)")
     print(markdown_table(["size", "config", "paths", "keypoints", "s", "before MB", "peak MB", "peak - before MB",
                           "bytes / pixel"],
                          [[r.size, r.config, r.tile_pixels, r.keypoints, r.seconds, r.before_mb, r.peak_mb,

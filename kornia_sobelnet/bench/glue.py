@@ -19,12 +19,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..metrics import corner_error, warp_points
 from .extractors import Features, PeerUnavailable, _package_file
-from .matching import mutual_nn
+from .matching import mutual_nn, ransac_homography
 
 __all__ = ["LIGHTGLUE_WEIGHTS", "offline_lightglue", "offline_loftr", "lightglue_match", "descriptor_match",
            "PairResult",
-           "compare_pair", "corner_error", "mma_curve"]
+           "compare_pair", "mma_curve"]
 
 #: features -> (package, path in the package) of the LightGlue weights each peer ships.
 LIGHTGLUE_WEIGHTS: dict[str, tuple[str, ...]] = {
@@ -94,21 +95,12 @@ def lightglue_match(matcher, f0: Features, f1: Features, hw0: tuple[int, int], h
     return idx.long()
 
 
-def corner_error(h_est: np.ndarray | None, h_gt: np.ndarray, w: int, h: int) -> float:
-    """Mean distance (px) of the four image corners mapped by the estimated and the true homography."""
-    if h_est is None:
-        return float("inf")
-    c = np.array([[0, 0, 1], [w - 1, 0, 1], [w - 1, h - 1, 1], [0, h - 1, 1]], float).T
-    a, b = h_est @ c, h_gt @ c
-    return float(np.linalg.norm(a[:2] / a[2] - b[:2] / b[2], axis=0).mean())
-
-
 def mma_curve(p0: np.ndarray, p1: np.ndarray, h_gt: np.ndarray, thresholds=range(1, 11)) -> list[float]:
     """Share of matches whose reprojection error under ``h_gt`` is within each threshold (px)."""
     if len(p0) == 0:
         return [0.0 for _ in thresholds]
-    x = np.c_[p0, np.ones(len(p0))] @ h_gt.T
-    err = np.linalg.norm(x[:, :2] / x[:, 2:] - p1, axis=1)
+    err = (warp_points(torch.from_numpy(np.asarray(h_gt, float)), torch.from_numpy(np.asarray(p0, float)))
+           - torch.from_numpy(np.asarray(p1, float))).norm(dim=1).numpy()
     return [float((err <= t).mean()) for t in thresholds]
 
 
@@ -145,8 +137,9 @@ def descriptor_match(f0: Features, f1: Features, mode: str = "mnn") -> tuple[tor
 
 def compare_pair(name: str, extract, match: str | object, img0: np.ndarray, img1: np.ndarray,
                  h_gt: np.ndarray) -> PairResult:
-    """Extract both 8-bit images, match with ``"mnn"`` / ``"smnn"`` (:func:`descriptor_match`) or a LightGlue matcher, fit a homography (OpenCV RANSAC,
-    3 px) and score it against ``h_gt``: the numbers of one row of the notebook's table."""
+    """Extract both 8-bit images, match with ``"mnn"`` / ``"smnn"`` (:func:`descriptor_match`) or a LightGlue
+    matcher, fit a homography (OpenCV RANSAC, 3 px) and score it against ``h_gt`` (mean corner error,
+    :func:`kornia_sobelnet.metrics.corner_error`): the numbers of one row of the notebook's table."""
     t0 = time.perf_counter()
     f0, f1 = extract(img0), extract(img1)
     t1 = time.perf_counter()
@@ -155,15 +148,11 @@ def compare_pair(name: str, extract, match: str | object, img0: np.ndarray, img1
     else:
         pairs, label = lightglue_match(match, f0, f1, img0.shape[:2], img1.shape[:2]), "LightGlue"
     t2 = time.perf_counter()
-    p0 = f0.keypoints[pairs[:, 0]].double().numpy()
-    p1 = f1.keypoints[pairs[:, 1]].double().numpy()
-    h_est, inl = None, np.zeros(len(p0), bool)
-    if len(p0) >= 4:
-        import cv2
-
-        h_est, mask = cv2.findHomography(p0, p1, cv2.RANSAC, 3.0, maxIters=10000, confidence=0.999)
-        if mask is not None:
-            inl = mask.ravel().astype(bool)
+    k0, k1 = f0.keypoints[pairs[:, 0]].double(), f1.keypoints[pairs[:, 1]].double()
+    h_est, inl = ransac_homography(k0, k1, 3.0)
+    h_err = float("inf") if h_est is None else float(corner_error(torch.from_numpy(h_est), torch.from_numpy(
+        np.asarray(h_gt, float)), img0.shape[1], img0.shape[0]))
+    p0, p1 = k0.numpy(), k1.numpy()
     return PairResult(name, label, (f0.keypoints.shape[0], f1.keypoints.shape[0]), len(p0), int(inl.sum()),
-                      corner_error(h_est, h_gt, img0.shape[1], img0.shape[0]), mma_curve(p0, p1, h_gt),
+                      h_err, mma_curve(p0, p1, h_gt),
                       1000 * (t1 - t0), 1000 * (t2 - t1), p0, p1, inl)

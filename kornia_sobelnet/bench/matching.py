@@ -8,7 +8,7 @@ import torch
 from ..metrics import mutual_nn_pairs
 from .extractors import Features
 
-__all__ = ["descriptor_distances", "mutual_nn", "ratio_mnn", "find_homography", "to_np"]
+__all__ = ["descriptor_distances", "mutual_nn", "ratio_mnn", "ransac_homography", "find_homography", "to_np"]
 
 
 def to_np(x: torch.Tensor) -> np.ndarray:
@@ -41,11 +41,19 @@ def ratio_mnn(f0: Features, f1: Features, ratio: float = 0.9) -> torch.Tensor:
     return pairs[ok]
 
 
-def find_homography(p0: torch.Tensor, p1: torch.Tensor, threshold: float = 3.0) -> np.ndarray | None:
-    """OpenCV RANSAC homography (3 px, 10k iterations) or None with fewer than 4 matches / on failure."""
+def ransac_homography(p0: torch.Tensor, p1: torch.Tensor, threshold: float = 3.0
+                      ) -> tuple[np.ndarray | None, np.ndarray]:
+    """OpenCV RANSAC homography (3 px, 10k iterations) and the inlier mask (K,); None (and no inliers) with fewer
+    than 4 matches / on failure."""
     import cv2
 
+    none = np.zeros(p0.shape[0], dtype=bool)
     if p0.shape[0] < 4:
-        return None
-    h, _ = cv2.findHomography(to_np(p0), to_np(p1), cv2.RANSAC, threshold, maxIters=10000, confidence=0.999)
-    return h
+        return None, none
+    h, mask = cv2.findHomography(to_np(p0), to_np(p1), cv2.RANSAC, threshold, maxIters=10000, confidence=0.999)
+    return h, (mask.ravel().astype(bool) if mask is not None else none)
+
+
+def find_homography(p0: torch.Tensor, p1: torch.Tensor, threshold: float = 3.0) -> np.ndarray | None:
+    """:func:`ransac_homography` without the mask."""
+    return ransac_homography(p0, p1, threshold)[0]

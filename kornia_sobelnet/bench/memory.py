@@ -1,7 +1,7 @@
 r"""``kornia-sobelnet bench memory``: peak resident memory of one ``extract()`` on a large image.
 
 Each measurement runs in a fresh Python process (``python -m kornia_sobelnet.bench.memory``), so the peak
-(``VmHWM`` / ``ru_maxrss``) belongs to that call alone and not to whatever the benchmark process did before.
+(``VmHWM``, :func:`kornia_sobelnet.bench.speed.peak_rss_mb`) belongs to that call alone and not to whatever the benchmark process did before.
 The child reports its resident set before the call (torch, the networks and the 8-bit image) and the peak.
 """
 
@@ -35,11 +35,6 @@ def _rss_mb() -> float:
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
 
 
-def _peak_mb() -> float:
-    kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
-    return kb / 1024.0
-
-
 def measure_here(width: int, height: int, config: str, num_features: int, threads: int,
                  whole: bool = False) -> MemoryRow:
     """Build the packaged feature, run ``extract`` once on a textured ``height x width`` 8-bit grey image in this
@@ -48,6 +43,7 @@ def measure_here(width: int, height: int, config: str, num_features: int, thread
     import torch
 
     from ..feature import SobelNetDesNet
+    from .speed import peak_rss_mb
 
     torch.set_num_threads(threads)
     feat = SobelNetDesNet(config=config, num_features=num_features, threads=None).eval()
@@ -66,7 +62,7 @@ def measure_here(width: int, height: int, config: str, num_features: int, thread
     out = feat.extract(image)
     seconds = time.perf_counter() - t0
     return MemoryRow(f"{width}x{height}", config, "whole" if whole else "default", int(out["keypoints"].shape[0]),
-                     round(seconds, 2), round(before, 1), round(_peak_mb(), 1), round(image.nbytes / 2**20, 1))
+                     round(seconds, 2), round(before, 1), round(peak_rss_mb(), 1), round(image.nbytes / 2**20, 1))
 
 
 def measure_in_child(width: int, height: int, config: str, num_features: int, threads: int,
