@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .ops import check_dtype, check_image, graph_capture, sample_descriptors
+from .ops import can_fuse, check_dtype, check_image, fused_conv, graph_capture, sample_descriptors
 from .sobelnet import _conv_macs
 from .weights import PretrainedMixin, config_weights_name, resolve_config
 
@@ -92,7 +92,7 @@ class DesNet(PretrainedMixin, nn.Module):
     def forward_unchecked(self, image: torch.Tensor) -> torch.Tensor:
         """The computation of :meth:`forward` without the input checks (for export and tracing)."""
         x = image.contiguous(memory_format=self._memory_format)
-        x = self._fused_conv_relu(x) if _can_fuse(x, self.net) else self.net(x)
+        x = self._fused_conv_relu(x) if can_fuse(x, self.net, zero_padding=True) else self.net(x)
         return F.normalize(x, p=2, dim=1)
 
     def _fused_conv_relu(self, x: torch.Tensor) -> torch.Tensor:
@@ -103,10 +103,7 @@ class DesNet(PretrainedMixin, nn.Module):
         layers = list(self.net)
         for i, conv in enumerate(layers):
             if isinstance(conv, nn.Conv2d):
-                relu = i + 1 < len(layers) and isinstance(layers[i + 1], nn.ReLU)
-                x = torch.ops.mkldnn._convolution_pointwise(x, conv.weight, conv.bias, conv.padding, conv.stride,
-                                                            conv.dilation, conv.groups, "relu" if relu else "none",
-                                                            [], "")
+                x = fused_conv(x, conv, relu=i + 1 < len(layers) and isinstance(layers[i + 1], nn.ReLU))
         return x
 
     def describe(self, image: torch.Tensor, keypoints: torch.Tensor) -> torch.Tensor:
@@ -164,19 +161,3 @@ class DesNet(PretrainedMixin, nn.Module):
                 h, w = -(-h // s), -(-w // s)
                 total += _conv_macs(m, h * w)
         return total
-
-
-def _can_fuse(x: torch.Tensor, net: nn.Module) -> bool:
-    """Whether :meth:`DesNet._fused_conv_relu` applies: CPU float32 inference outside autocast and graph capture,
-    zero-padded convolutions, with PyTorch's oneDNN pointwise-convolution op present."""
-    if x.device.type != "cpu" or x.dtype != torch.float32 or graph_capture() or not _HAS_POINTWISE_CONV:
-        return False
-    if torch.is_grad_enabled() and (x.requires_grad or any(p.requires_grad for p in net.parameters())):
-        return False
-    if torch.is_autocast_enabled("cpu"):
-        return False
-    return all(m.padding_mode == "zeros" and m.weight.dtype == torch.float32
-               for m in net.modules() if isinstance(m, nn.Conv2d))
-
-
-_HAS_POINTWISE_CONV = torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_convolution_pointwise")

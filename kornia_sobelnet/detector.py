@@ -9,14 +9,24 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 import torch
+import torch.nn.functional as F
 from kornia.feature import laf_from_center_scale_ori
 from torch import nn
 
-from .ops import check_image, row_strips, strict_local_maxima
+from .ops import (
+    check_dtype,
+    check_image,
+    level_to_image_xy,
+    min_image_size,
+    rescale_image,
+    row_strips,
+    scaled_size,
+    strict_local_maxima,
+)
 from .sobelnet import SobelNet
 
 __all__ = ["Keypoints", "detect_keypoints", "detect_with_conf", "edge_like", "normalize_scores", "SobelNetDetector",
-           "detector_default_conf"]
+           "detector_default_conf", "image_levels", "merge_levels", "check_image_scales"]
 
 detector_default_conf: dict[str, Any] = {
     "num_features": 2048,  # top-k slots per image (paper: 5k for HPatches / FM-Bench, 20k for ETH)
@@ -25,7 +35,10 @@ detector_default_conf: dict[str, Any] = {
     "border": 8,  # px removed on each side
     "subpixel": "quadratic",  # refinement of the integer peak: quadratic (2-D Newton step) | parabola | False
     "edge_ratio": 0.0,  # > 0: drop peaks whose score-map Hessian is edge-like (SIFT's test, r = edge_ratio); 0 = off
-    "laf_scale": 16.0,  # scale written into the LAFs (SobelNet is single-scale)
+    "laf_scale": 16.0,  # LAF scale of a keypoint found at image scale 1 (at image scale s: laf_scale / s)
+    "image_scales": (1.0,),  # detect on the image resized by each of these (1.0: the image as it is); the keypoints
+    # of all scales compete for the num_features slots by their normalised score (image_levels / merge_levels).
+    # SobelNetDesNet's default depends on its config (feature.CONFIG_IMAGE_SCALES)
 }
 
 
@@ -214,6 +227,54 @@ def detect_with_conf(score: torch.Tensor, conf: dict[str, Any]) -> Keypoints:
                             conf["subpixel"], conf.get("edge_ratio", 0.0))
 
 
+def check_image_scales(scales: Any) -> tuple[float, ...]:
+    """``image_scales`` as a tuple of floats; raises naming the problem (empty, not positive, repeated)."""
+    try:
+        out = tuple(float(v) for v in ((scales,) if isinstance(scales, (int, float)) else scales))
+    except (TypeError, ValueError):
+        raise ValueError(f"image_scales must be a sequence of positive numbers, got {scales!r}") from None
+    if not out or any(not 0.0 < v <= 4.0 for v in out) or len(set(out)) != len(out):
+        raise ValueError(f"image_scales must be distinct numbers in (0, 4], e.g. (1.0,) or (0.84, 0.6); got {scales!r}")
+    return out
+
+
+def image_levels(image: torch.Tensor, scales: tuple[float, ...]) -> list[tuple[int, torch.Tensor]]:
+    r"""``(i, image resized by scales[i])`` for multi-scale extraction (:func:`~kornia_sobelnet.ops.rescale_image`,
+    each level from the next larger one);
+    a scale whose resized image would be under ``min_image_size`` (16 px) on a side is left out, and when all are,
+    the image is used at its own size (level 0), so every image the networks accept gets keypoints."""
+    h, w = image.shape[-2:]
+    made: dict[int, torch.Tensor] = {}
+    src = image
+    for i in sorted(range(len(scales)), key=lambda j: -scales[j]):  # largest first: each level is resized from
+        size = scaled_size(h, w, scales[i])  # the previous one when that is at least as large (half the pixels read)
+        if min(size) < min_image_size:
+            continue
+        if src.shape[-2] < size[0] or src.shape[-1] < size[1]:
+            src = image
+        made[i] = src = rescale_image(src, size)
+    return [(i, made[i]) for i in sorted(made)] or [(0, image)]
+
+
+def merge_levels(found: list[tuple[int, Keypoints]], sizes: list[tuple[int, int]], image_size: tuple[int, int],
+                 k: int) -> tuple[Keypoints, torch.Tensor]:
+    r"""One set of ``k`` slots from the keypoints of several image scales: coordinates mapped to the original image
+    (:func:`~kornia_sobelnet.ops.level_to_image_xy`), the ``k`` best normalised scores of all levels kept (each
+    level's map is normalised by its own maximum, so the scores compare), and the level index of each slot (B, N)
+    (0 for empty slots). A point found at two scales keeps both keypoints: their descriptors come from different
+    scales."""
+    xy = torch.cat([level_to_image_xy(kp.xy, size, image_size) for (_, kp), size in zip(found, sizes)], dim=1)
+    scores = torch.cat([kp.scores for _, kp in found], dim=1)
+    mask = torch.cat([kp.mask for _, kp in found], dim=1)
+    level = torch.cat([torch.full_like(kp.mask, i, dtype=torch.long) for i, kp in found], dim=1)
+    scores = torch.where(mask, scores, scores.new_full((), -1.0))  # empty slots last
+    top, order = scores.topk(min(k, scores.shape[1]), dim=1)
+    keep = mask.gather(1, order)
+    pick = order[..., None].expand(-1, -1, 2)
+    return (Keypoints(xy.gather(1, pick) * keep[..., None], top.clamp_min(0.0) * keep, keep),
+            level.gather(1, order) * keep)
+
+
 class SobelNetDetector(nn.Module):
     r"""SobelNet + :func:`detect_keypoints` as a kornia detector: ``image -> (lafs, responses)``.
 
@@ -240,22 +301,66 @@ class SobelNetDetector(nn.Module):
         if unknown:
             raise ValueError(f"unknown detector options {sorted(unknown)}; known: {sorted(detector_default_conf)}")
         self.conf = {**detector_default_conf, **conf}
+        self.conf["image_scales"] = check_image_scales(self.conf["image_scales"])
         self.sobelnet = sobelnet if sobelnet is not None else SobelNet()
+
+    @property
+    def multiscale(self) -> bool:
+        """True unless ``image_scales`` is ``(1.0,)`` (the image at its own size only)."""
+        return self.conf["image_scales"] != (1.0,)
 
     def keypoints(self, image: torch.Tensor, mask: torch.Tensor | None = None) -> Keypoints:
         """Keypoint slots of ``image``; where ``mask`` (B,1,H,W) is zero nothing is detected."""
+        return self.keypoints_with_levels(image, mask)[0]
+
+    def keypoints_with_levels(self, image: torch.Tensor, mask: torch.Tensor | None = None
+                              ) -> tuple[Keypoints, torch.Tensor | None]:
+        """:meth:`keypoints` and the index into ``image_scales`` of each slot's scale (None for one scale)."""
+        self.check_mask(image, mask)
+        if not self.multiscale:
+            return self._detect(image, mask), None
+        check_image(image)  # before resizing: a bad image is named as the user gave it
+        check_dtype(image, self.sobelnet)
+        return self.keypoints_of_levels(image_levels(image, self.conf["image_scales"]), tuple(image.shape[-2:]), mask)
+
+    @staticmethod
+    def check_mask(image: torch.Tensor, mask: torch.Tensor | None) -> None:
+        """Raises unless ``mask`` is None or (B, 1, H, W) like ``image``."""
+        if mask is not None and (mask.dim() != 4 or mask.shape[0] != image.shape[0]
+                                 or mask.shape[-2:] != image.shape[-2:]):
+            raise ValueError(f"mask must have shape {(image.shape[0], 1, *image.shape[-2:])}, got {tuple(mask.shape)}")
+
+    def keypoints_of_levels(self, levels: list[tuple[int, torch.Tensor]], image_size: tuple[int, int],
+                            mask: torch.Tensor | None = None) -> tuple[Keypoints, torch.Tensor]:
+        """:meth:`keypoints_with_levels` from the resized images of :func:`image_levels` (shared with the
+        descriptor)."""
+        found, sizes = [], []
+        for i, img in levels:
+            m = None if mask is None else F.interpolate((mask[:, :1] > 0).float(), size=img.shape[-2:], mode="nearest")
+            found.append((i, self._detect(img, m)))
+            sizes.append(tuple(img.shape[-2:]))
+        if len(found) == 1 and sizes[0] == tuple(image_size):
+            i, kp = found[0]
+            return kp, torch.full_like(kp.mask, i, dtype=torch.long) * kp.mask
+        return merge_levels(found, sizes, image_size, self.conf["num_features"])
+
+    def _detect(self, image: torch.Tensor, mask: torch.Tensor | None) -> Keypoints:
         score = self.sobelnet(image)
         if score.dtype in (torch.float16, torch.bfloat16):  # autocast: keypoint coordinates need float32
             score = score.float()
         if mask is not None:
-            if mask.shape[0] != image.shape[0] or mask.shape[-2:] != image.shape[-2:] or mask.dim() != 4:
-                raise ValueError(f"mask must have shape {(image.shape[0], 1, *image.shape[-2:])}, "
-                                 f"got {tuple(mask.shape)}")
             score = score * (mask[:, :1] > 0).to(score.dtype)
         return detect_with_conf(score, self.conf)
 
+    def laf_scales(self, kp: Keypoints, level: torch.Tensor | None) -> torch.Tensor:
+        """(B, N) LAF scale of each slot: ``laf_scale / image_scales[level]`` (``laf_scale`` for one scale)."""
+        if level is None:
+            return torch.full_like(kp.scores, self.conf["laf_scale"])
+        per_level = kp.scores.new_tensor([self.conf["laf_scale"] / s for s in self.conf["image_scales"]])
+        return per_level[level]
+
     def forward(self, image: torch.Tensor, mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        kp = self.keypoints(image, mask)
-        scale = torch.full_like(kp.scores, self.conf["laf_scale"])[..., None, None]
+        kp, level = self.keypoints_with_levels(image, mask)
+        scale = self.laf_scales(kp, level)[..., None, None]
         lafs = laf_from_center_scale_ori(kp.xy, scale) * kp.mask[..., None, None].to(kp.xy.dtype)
         return lafs, kp.scores

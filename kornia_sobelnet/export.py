@@ -9,15 +9,16 @@ as :meth:`SobelNetDesNet.extract` (tested). Needs the ``onnx`` extra: onnx, onnx
 from __future__ import annotations
 
 import copy
+import json
 from pathlib import Path
 
 import torch
 from torch import nn
 
-from .detector import detect_with_conf, detector_default_conf
+from .detector import check_image_scales, detect_with_conf, detector_default_conf, image_levels, merge_levels
 from .errors import require_extra
 from .feature import SobelNetDesNet, single_image_features
-from .ops import ArrayLike, check_image, sample_descriptors, to_gray_tensor
+from .ops import ArrayLike, check_image, image_to_level_xy, sample_descriptors, to_gray_tensor
 
 __all__ = ["export_onnx", "OnnxSobelNetDesNet"]
 
@@ -31,8 +32,14 @@ class _Unchecked(nn.Module):
         return self.net.forward_unchecked(image)
 
 
+#: what ``export_onnx`` writes beside the graphs: the feature's detection options, read back by OnnxSobelNetDesNet
+CONF_FILE = "extraction.json"
+
+
 def export_onnx(feat: SobelNetDesNet, out_dir: str | Path, opset: int = 18) -> tuple[Path, Path]:
-    """Write ``sobelnet.onnx`` (image -> score map) and ``desnet.onnx`` (image -> dense descriptors)."""
+    """Write ``sobelnet.onnx`` (image -> score map), ``desnet.onnx`` (image -> dense descriptors) and
+    ``extraction.json`` (the feature's detection options, ``image_scales`` included, so that
+    :class:`OnnxSobelNetDesNet` extracts as ``feat`` does)."""
     for module in ("onnx", "onnxscript"):
         require_extra(module, "onnx", "ONNX export")
     out = Path(out_dir)
@@ -47,6 +54,8 @@ def export_onnx(feat: SobelNetDesNet, out_dir: str | Path, opset: int = 18) -> t
                           dynamic_shapes={"image": {0: torch.export.Dim("batch", max=64), 2: h, 3: w}},
                           opset_version=opset, verbose=False)
         paths.append(path)
+    conf = {k: (list(v) if isinstance(v, tuple) else v) for k, v in feat.conf.items() if k in detector_default_conf}
+    (out / CONF_FILE).write_text(json.dumps(conf, indent=1) + "\n")
     return paths[0], paths[1]
 
 
@@ -56,7 +65,9 @@ class OnnxSobelNetDesNet:
     Args:
         folder: holds ``sobelnet.onnx`` and ``desnet.onnx`` (from ``kornia-sobelnet export onnx``).
         providers: onnxruntime execution providers (default CPU).
-        **conf: detector options (num_features, nms_size, score_ratio, border, subpixel).
+        **conf: detector options (num_features, nms_size, score_ratio, border, subpixel, image_scales); the
+            defaults are those the feature was exported with (``extraction.json``), else
+            :data:`~kornia_sobelnet.detector.detector_default_conf`.
     """
 
     def __init__(self, folder: str | Path, providers: list[str] | None = None, **conf) -> None:
@@ -68,7 +79,9 @@ class OnnxSobelNetDesNet:
         providers = providers or ["CPUExecutionProvider"]
         self.sobelnet = ort.InferenceSession(str(folder / "sobelnet.onnx"), providers=providers)
         self.desnet = ort.InferenceSession(str(folder / "desnet.onnx"), providers=providers)
-        self.conf = {**detector_default_conf, **conf}
+        saved = json.loads((folder / CONF_FILE).read_text()) if (folder / CONF_FILE).is_file() else {}
+        self.conf = {**detector_default_conf, **{k: v for k, v in saved.items() if k in detector_default_conf}, **conf}
+        self.conf["image_scales"] = check_image_scales(self.conf["image_scales"])
         self.stride = 8
 
     def _run(self, sess, image: torch.Tensor) -> torch.Tensor:
@@ -76,9 +89,22 @@ class OnnxSobelNetDesNet:
 
     def detect_and_describe(self, img: torch.Tensor):
         check_image(img)
-        kp = detect_with_conf(self._run(self.sobelnet, img), self.conf)
-        descs = sample_descriptors(self._run(self.desnet, img), kp.xy, self.stride) * kp.mask[..., None]
-        return kp, descs
+        scales = self.conf["image_scales"]
+        if scales == (1.0,):
+            kp = detect_with_conf(self._run(self.sobelnet, img), self.conf)
+            return kp, sample_descriptors(self._run(self.desnet, img), kp.xy, self.stride) * kp.mask[..., None]
+        # the multi-scale path of SobelNetDesNet (image_levels / merge_levels), with the exported networks
+        size = tuple(img.shape[-2:])
+        levels = [(i, im.contiguous()) for i, im in image_levels(img, scales)]
+        found = [(i, detect_with_conf(self._run(self.sobelnet, im), self.conf)) for i, im in levels]
+        kp, level = merge_levels(found, [tuple(im.shape[-2:]) for _, im in levels], size, self.conf["num_features"])
+        descs = None
+        for i, im in levels:
+            d = sample_descriptors(self._run(self.desnet, im), image_to_level_xy(kp.xy, tuple(im.shape[-2:]), size),
+                                   self.stride)
+            own = (level == i)[..., None]
+            descs = d * own if descs is None else torch.where(own, d, descs)
+        return kp, descs * kp.mask[..., None]
 
     def extract(self, image: ArrayLike) -> dict[str, torch.Tensor]:
         img = to_gray_tensor(image).float().contiguous()

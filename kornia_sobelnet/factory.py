@@ -6,15 +6,17 @@ that neither imports the other: imports flow ops → models → feature → fact
 
 from __future__ import annotations
 
+import argparse
 import importlib.resources
 from pathlib import Path
 
 import torch
 
+from .detector import check_image_scales
 from .feature import DEFAULT_CONFIG, SobelNetDesNet
 from .sobelnet import SobelNet
 
-__all__ = ["build_feature", "check_device", "sample_pair"]
+__all__ = ["build_feature", "check_device", "image_scales_arg", "sample_pair"]
 
 
 def check_device(device: str) -> torch.device:
@@ -35,6 +37,14 @@ def check_device(device: str) -> torch.device:
     return dev
 
 
+def image_scales_arg(text: str) -> tuple[float, ...]:
+    """``--image-scales`` ("0.84,0.6") as a tuple, or argparse's error naming the problem."""
+    try:
+        return check_image_scales([float(v) for v in text.split(",") if v.strip()])
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e).replace("could not convert string to float", "not a number")) from None
+
+
 def sample_pair() -> tuple[Path, Path, Path]:
     """The shipped demo pair (HPatches v_graffiti 1 and 3 at 640x512) and its ground-truth homography file."""
     root = Path(str(importlib.resources.files("kornia_sobelnet").joinpath("assets")))
@@ -43,17 +53,21 @@ def sample_pair() -> tuple[Path, Path, Path]:
 
 def build_feature(weights: str | None, max_keypoints: int, nms_size: int, device: str, say=print,
                   config: str | None = None, desnet_precision: str = "auto", untrained: int | None = None,
-                  threads: str | None = "auto") -> SobelNetDesNet:
+                  threads: str | None = "auto", image_scales: tuple[float, ...] | None = None) -> SobelNetDesNet:
     """The extractor a command uses: ``--weights`` folder, else packaged weights of ``config`` (default:
     :data:`~kornia_sobelnet.feature.DEFAULT_CONFIG`), else random (and says so).
 
     ``untrained=seed`` builds the same architecture with a randomly initialised **SobelNet** (seeded) and the
     packaged DesNet: the baseline that shows what the detector's training adds (``bench ... sobelnet-untrained``).
+    ``image_scales``: the multi-scale option of :data:`~kornia_sobelnet.detector.detector_default_conf` (None: the
+    default).
     """
     config = config or DEFAULT_CONFIG
     check_device(device)
     kw = {"num_features": max_keypoints, "nms_size": nms_size, "config": config, "desnet_precision": desnet_precision,
           "threads": threads}
+    if image_scales is not None:
+        kw["image_scales"] = tuple(image_scales)
     if untrained is not None:
         feat = SobelNetDesNet(pretrained=SobelNetDesNet.has_packaged_weights(config), **kw)
         torch.manual_seed(untrained)

@@ -9,17 +9,18 @@ from typing import Any
 
 import torch
 from kornia.color import rgb_to_grayscale
-from kornia.feature import LocalFeature, get_laf_center, laf_is_filled
+from kornia.feature import LocalFeature, get_laf_center, get_laf_scale, laf_is_filled
 from torch import nn
 
 from .desnet import DesNet, desnet_configs
-from .detector import Keypoints, SobelNetDetector, detector_default_conf
-from .ops import ArrayLike, check_image, to_gray_tensor
+from .detector import Keypoints, SobelNetDetector, check_image_scales, detector_default_conf, image_levels
+from .ops import ArrayLike, check_dtype, check_image, image_to_level_xy, to_gray_tensor
 from .perf import ThreadPolicy, warm_malloc
 from .sobelnet import SobelNet, sobelnet_configs
 from .weights import config_weights_name, packaged_weights
 
-__all__ = ["DesNetDescriptor", "SobelNetDesNet", "default_conf", "CONFIGS", "DEFAULT_CONFIG", "AUTOCAST_DTYPES",
+__all__ = ["DesNetDescriptor", "SobelNetDesNet", "default_conf", "CONFIGS", "DEFAULT_CONFIG", "CONFIG_IMAGE_SCALES",
+           "WIDE_BASELINE_SCALES", "AUTOCAST_DTYPES",
            "PRECISIONS", "resolve_precision", "native_cpu_bf16"]
 
 #: Everything a user may set, at a glance: the detector options of :data:`detector_default_conf`, plus
@@ -39,6 +40,16 @@ default_conf: dict[str, Any] = {**detector_default_conf, "desnet_precision": "au
 CONFIGS: tuple[str, ...] = tuple(c for c in sobelnet_configs if c in desnet_configs)
 #: The configuration ``SobelNetDesNet()`` builds; picked by the speed / accuracy trade-off in docs/benchmarks.md.
 DEFAULT_CONFIG: str = "fast"
+
+
+#: ``image_scales`` of :class:`SobelNetDesNet` when none is given, per config: the image at its own size for both.
+#: ``(1.0, 0.7071)`` adds a coarser scale for wide baselines (zoom, strong viewpoint change): +8 MMA@1, +9 MMA@3,
+#: +8 H@3 on the validation benchmark's whole set, at 1.6x the time (0.78x SIFT); the sets that fit the real-time
+#: budget, e.g. ``(0.7071, 0.5)``, lose localisation on small baselines (docs/results.md, "Multi-scale extraction").
+CONFIG_IMAGE_SCALES: dict[str, tuple[float, ...]] = {"fast": (1.0,), "paper": (1.0,)}
+
+#: The wide-baseline multi-scale setting measured in docs/results.md (``SobelNetDesNet(image_scales=WIDE_BASELINE)``).
+WIDE_BASELINE_SCALES: tuple[float, ...] = (1.0, 0.7071)
 
 
 #: Autocast dtype of each precision name (``desnet_precision`` here, ``--precision`` of the benchmarks).
@@ -89,23 +100,58 @@ class DesNetDescriptor(nn.Module):
         - Output: :math:`(B, N, D)`
     """
 
-    def __init__(self, desnet: DesNet | None = None, precision: str = "fp32") -> None:
+    def __init__(self, desnet: DesNet | None = None, precision: str = "fp32", image_scales: tuple[float, ...] = (1.0,),
+                 laf_scale: float = detector_default_conf["laf_scale"]) -> None:
         super().__init__()
         if precision not in PRECISIONS:
             raise ValueError(f"desnet_precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
         self.desnet = desnet if desnet is not None else DesNet()
         self.precision = precision
+        self.image_scales = check_image_scales(image_scales)
+        self.laf_scale = float(laf_scale)
 
-    def describe(self, img: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
-        """Float32 descriptors (B, N, D) at pixel positions ``xy`` (B, N, 2), DesNet run in ``precision``."""
+    def describe(self, img: torch.Tensor, xy: torch.Tensor, level: torch.Tensor | None = None) -> torch.Tensor:
+        """Float32 descriptors (B, N, D) at pixel positions ``xy`` (B, N, 2), DesNet run in ``precision``; with
+        ``level`` (B, N) (:meth:`~kornia_sobelnet.detector.SobelNetDetector.keypoints_with_levels`), each keypoint is described on the image
+        resized by ``image_scales[level]``, as it was detected."""
+        if level is None or self.image_scales == (1.0,):
+            return self._describe(img, xy)
+        return self.describe_levels(image_levels(img, self.image_scales), xy, level, tuple(img.shape[-2:]))
+
+    def describe_levels(self, levels: list[tuple[int, torch.Tensor]], xy: torch.Tensor, level: torch.Tensor,
+                        image_size: tuple[int, int]) -> torch.Tensor:
+        """:meth:`describe` from the resized images of :func:`~kornia_sobelnet.detector.image_levels`: DesNet runs
+        once per level that holds a keypoint, and each keypoint takes the descriptor of its own level."""
+        out = xy.new_zeros(*xy.shape[:-1], self.desnet.dim)
+        for i, im in levels:
+            own = level == i
+            if not bool(own.any()):
+                continue
+            if xy.shape[0] == 1:  # one image: sample only this level's keypoints
+                idx = own[0].nonzero().squeeze(1)
+                pts = image_to_level_xy(xy[:, idx], tuple(im.shape[-2:]), image_size)
+                out[:, idx] = self._describe(im, pts).to(out.dtype)
+            else:
+                d = self._describe(im, image_to_level_xy(xy, tuple(im.shape[-2:]), image_size))
+                out = torch.where(own[..., None], d.to(out.dtype), out)
+        return out
+
+    def _describe(self, img: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
         amp = AUTOCAST_DTYPES[resolve_precision(self.precision, img.device)]
         if amp is None:
             return self.desnet.describe(img, xy)
         with torch.autocast(device_type=img.device.type, dtype=amp):
             return self.desnet.describe(img, xy).float()
 
+    def levels_of(self, lafs: torch.Tensor) -> torch.Tensor:
+        """(B, N) index into ``image_scales`` nearest (in log scale) to each LAF's ``laf_scale / scale``."""
+        s = (self.laf_scale / get_laf_scale(lafs)[..., 0, 0].clamp_min(1e-12)).log()
+        ref = s.new_tensor(self.image_scales).log()
+        return (s[..., None] - ref).abs().argmin(-1)
+
     def forward(self, img: torch.Tensor, lafs: torch.Tensor) -> torch.Tensor:
-        descs = self.describe(img, get_laf_center(lafs))
+        level = self.levels_of(lafs) if self.image_scales != (1.0,) else None
+        descs = self.describe(img, get_laf_center(lafs), level)
         return descs * laf_is_filled(lafs)[..., None].to(descs.dtype)
 
 
@@ -125,7 +171,9 @@ class SobelNetDesNet(LocalFeature):
         sobelnet: a SobelNet to use instead of the packaged/random one.
         desnet: a DesNet to use instead of the packaged/random one.
         **conf: other options of :data:`default_conf` (border, subpixel, laf_scale, desnet_precision,
-            warm_malloc).
+            warm_malloc, threads, image_scales). ``image_scales``: detect and describe on the image resized by each
+            scale (keypoints of all scales share the ``num_features`` slots; each LAF's scale is
+            ``laf_scale / s``); default :data:`CONFIG_IMAGE_SCALES` of ``config``, ``(1.0,)`` for one scale.
 
     Returns:
         ``forward(img)`` gives ``lafs (B, N, 2, 3)``, ``responses (B, N)`` and ``descs (B, N, D)``; slots that no
@@ -157,6 +205,7 @@ class SobelNetDesNet(LocalFeature):
             sobelnet = SobelNet(pretrained=pretrained, config=config)
         if desnet is None:
             desnet = DesNet(pretrained=pretrained, config=config)
+        conf.setdefault("image_scales", CONFIG_IMAGE_SCALES.get(config, (1.0,)))
         precision = conf.pop("desnet_precision", default_conf["desnet_precision"])
         warm = bool(conf.pop("warm_malloc", default_conf["warm_malloc"]))
         threads = conf.pop("threads", default_conf["threads"])
@@ -165,7 +214,8 @@ class SobelNetDesNet(LocalFeature):
         self._thread_policy = ThreadPolicy() if threads == "auto" else None
         detector = SobelNetDetector(sobelnet, num_features=num_features, nms_size=nms_size,
                                     score_ratio=score_ratio, **conf)
-        super().__init__(detector, DesNetDescriptor(desnet, precision))
+        super().__init__(detector, DesNetDescriptor(desnet, precision, detector.conf["image_scales"],
+                                                    detector.conf["laf_scale"]))
         self.conf = {**detector.conf, "desnet_precision": precision, "warm_malloc": warm, "threads": threads}
         if warm:
             warm_malloc()
@@ -178,6 +228,13 @@ class SobelNetDesNet(LocalFeature):
     @property
     def desnet(self) -> DesNet:
         return self.descriptor.desnet
+
+    def macs(self, height: int = 480, width: int = 640) -> dict[str, int]:
+        """Multiply-accumulates of each network for one ``height x width`` image, summed over ``image_scales``."""
+        sizes = [tuple(im.shape[-2:]) for _, im in image_levels(torch.empty(1, 1, height, width),
+                                                                  self.detector.conf["image_scales"])]
+        return {"SobelNet": sum(self.sobelnet.macs(h, w) for h, w in sizes),
+                "DesNet": sum(self.desnet.macs(h, w) for h, w in sizes)}
 
     @staticmethod
     def has_packaged_weights(config: str = DEFAULT_CONFIG) -> bool:
@@ -236,9 +293,16 @@ class SobelNetDesNet(LocalFeature):
                             ) -> tuple[Keypoints, torch.Tensor]:
         """Keypoint slots and their descriptors ``(B, N, D)`` (zero where a slot is empty), in one pass."""
         img = self._gray(img)
-        kp = self.detector.keypoints(img, mask)
-        descs = self.descriptor.describe(img, kp.xy) * kp.mask[..., None].to(img.dtype)
-        return kp, descs
+        if not self.detector.multiscale:
+            kp = self.detector.keypoints(img, mask)
+            descs = self.descriptor.describe(img, kp.xy)
+        else:  # the resized images are made once for both networks
+            self.detector.check_mask(img, mask)
+            check_dtype(img, self.sobelnet)  # before resizing (check_image ran in _gray)
+            levels = image_levels(img, self.detector.conf["image_scales"])
+            kp, level = self.detector.keypoints_of_levels(levels, tuple(img.shape[-2:]), mask)
+            descs = self.descriptor.describe_levels(levels, kp.xy, level, tuple(img.shape[-2:]))
+        return kp, descs * kp.mask[..., None].to(img.dtype)
 
     @torch.inference_mode()
     def extract(self, image: ArrayLike) -> dict[str, torch.Tensor]:

@@ -11,8 +11,10 @@ from torch import nn
 
 from .ops import (
     bilinear_source_rows,
+    can_fuse,
     check_dtype,
     check_image,
+    fused_conv,
     graph_capture,
     image_pyramid,
     pyramid_level_rows,
@@ -49,6 +51,11 @@ sobelnet_configs: dict[str, dict[str, Any]] = {
     "paper": {},
     "fast": {"kernel_size": 3, "channels": 4, "num_layers": 2},
 }
+
+
+#: Pixels from the image border within which the level stacks may pad once instead of per convolution
+#: (:meth:`SobelNet.pads_once`): the detector's default ``border``, where no keypoint is taken.
+PAD_ONCE_MAX_REACH: int = 8
 
 
 class _LevelBlock(nn.Sequential):
@@ -157,9 +164,34 @@ class SobelNet(PretrainedMixin, nn.Module):
 
     def _features(self, i: int, level: torch.Tensor) -> torch.Tensor:
         """The conv stack of level ``i`` on the Sobel magnitude of ``level``, in ``self._memory_format``
-        (channels_last: faster oneDNN kernels)."""
+        (channels_last: faster oneDNN kernels).
+
+        Where the stack's reach is small (:meth:`pads_once`: the ``fast`` SobelNet) the Sobel magnitude is padded
+        once (``padding`` mode, by the stack's whole reach ``num_layers * k // 2``) and every convolution is then
+        "valid": the same numbers as padding before each convolution everywhere but within that reach of the
+        border (tested), which the detector's default 8 px ``border`` removes, and one pad of one channel instead
+        of one of ``channels`` per layer; at CPU float32 inference each ReLU runs inside its convolution
+        (:func:`~kornia_sobelnet.ops.fused_conv`): the fast SobelNet 11 % faster (docs/benchmarks.md). Otherwise
+        (the ``paper`` SobelNet, whose reach would touch keypoints) each convolution pads itself, as trained."""
         block = self.levels[0 if self.conf["share_weights"] else i]
-        return block(sobel_magnitude(level).contiguous(memory_format=self._memory_format))
+        if not self.pads_once():
+            return block(sobel_magnitude(level).contiguous(memory_format=self._memory_format))
+        convs = [m for m in block if isinstance(m, nn.Conv2d)]
+        reach = sum(c.padding[0] for c in convs)
+        mode = "constant" if self.conf["padding"] == "zeros" else self.conf["padding"]
+        x = F.pad(sobel_magnitude(level), [reach] * 4, mode=mode).contiguous(memory_format=self._memory_format)
+        fuse = can_fuse(x, block)
+        for conv in convs:
+            x = fused_conv(x, conv, relu=True, padding=0) if fuse else F.relu(
+                F.conv2d(x, conv.weight, conv.bias, conv.stride, 0, conv.dilation, conv.groups))
+        return x
+
+    def pads_once(self) -> bool:
+        """Whether the level stacks pad once (:meth:`_features`): when the padding's reach, in full-resolution
+        pixels at the coarsest level plus the head's, stays inside :data:`PAD_ONCE_MAX_REACH`."""
+        r = self.conf["kernel_size"] // 2
+        reach = self.conf["num_layers"] * r / min(self.conf["scales"]) + r + 1  # + 1: the bilinear upsampling
+        return reach <= PAD_ONCE_MAX_REACH
 
     def _margins(self) -> tuple[int, int]:
         """(``r``, ``halo``): the extra feature rows the head reads on each side of a strip, and the extra image rows

@@ -342,3 +342,22 @@ def test_a_100_megapixel_image_stays_under_3_gb():
     row = measure_in_child(10000, 10000, "fast", 2048, 2)
     assert row.keypoints == 2048
     assert row.peak_mb < 3072, row
+
+
+def test_bench_multiscale_methods_and_image_scales_option(tmp_path, capsys):
+    """``sobelnet-ms`` keeps its own scales whatever ``--image-scales`` says; ``sobelnet`` follows the option; the
+    speed bench counts every level's networks (GMACs of two levels > one)."""
+    from kornia_sobelnet.bench.extractors import build_extractor
+
+    assert build_extractor("sobelnet-ms", 50, image_scales=(0.5,)).feature.conf["image_scales"] == (1.0, 0.7071)
+    assert build_extractor("sobelnet", 50, image_scales=(1.0, 0.5)).feature.conf["image_scales"] == (1.0, 0.5)
+    assert build_extractor("sobelnet", 50).feature.conf["image_scales"] == (1.0,)
+    assert main(["bench", "speed", "--methods", "sobelnet,sobelnet-ms", "--sizes", "160x120", "--warmup", "1",
+                 "--repeats", "1", "--out", str(tmp_path)]) == 0
+    rows = {(r["method"], r["part"]): r for r in json.loads((tmp_path / "speed.json").read_text())["rows"]}
+    assert rows[("sobelnet-ms", "extract")]["gmacs"] > 1.4 * rows[("sobelnet", "extract")]["gmacs"]
+    assert all(r["median_ms"] > 0 for r in rows.values())
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        main(["bench", "homography", str(tmp_path), "--image-scales", "2,-1"])
+    assert "--image-scales" in capsys.readouterr().err

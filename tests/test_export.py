@@ -18,13 +18,14 @@ def test_onnx_matches_pytorch(tmp_path, graffiti, config):
                           desnet_precision="fp32").eval()  # the ONNX graphs are float32
     export_onnx(feat, tmp_path)
     ort_feat = OnnxSobelNetDesNet(tmp_path, num_features=500, nms_size=5, subpixel=False)
+    assert ort_feat.conf["image_scales"] == feat.conf["image_scales"]  # read from extraction.json
     for img in (graffiti[0][..., :240, :320], graffiti[1][..., 13:300, 7:450]):  # two sizes: dynamic H, W
         with torch.no_grad():
             torch.testing.assert_close(ort_feat._run(ort_feat.sobelnet, img), feat.sobelnet(img), atol=1e-5, rtol=0)
         ref, out = feat.extract(img), ort_feat.extract(img)
         assert ref["keypoints"].shape[0] > 100
         # float round-off between the runtimes may swap near-equal scores in the ranking: compare as sets
-        d = torch.cdist(out["keypoints"], ref["keypoints"])
+        d = torch.cdist(out["keypoints"], ref["keypoints"], compute_mode="donot_use_mm_for_euclid_dist")
         dist, j = d.min(dim=1)
         same = dist < 1e-3
         assert same.float().mean() > 0.97, f"{same.float().mean():.3f} of the keypoints agree"

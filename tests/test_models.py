@@ -264,20 +264,20 @@ class TestStreaming:
 
 def test_fused_desnet_is_the_same_computation():
     """At CPU float32 inference DesNet fuses each ReLU into its convolution; training, autocast and export do not."""
-    from kornia_sobelnet import desnet as desnet_module
+    from kornia_sobelnet.ops import can_fuse
 
     torch.manual_seed(0)
     for config in ("fast", "paper"):
         net = DesNet(config=config).eval()
         x = torch.rand(2, 1, 72, 88)
         with torch.inference_mode():
-            assert desnet_module._can_fuse(x.contiguous(memory_format=torch.channels_last), net.net)
+            assert can_fuse(x.contiguous(memory_format=torch.channels_last), net.net, zero_padding=True)
             fused = net(x)
         eager = torch.nn.functional.normalize(net.net(x.contiguous(memory_format=torch.channels_last)), dim=1)
         torch.testing.assert_close(fused, eager, atol=1e-6, rtol=1e-5)
-        assert not desnet_module._can_fuse(x, net.net)  # grad enabled, parameters require grad
+        assert not can_fuse(x, net.net, zero_padding=True)  # grad enabled, parameters require grad
         with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
-            assert not desnet_module._can_fuse(x, net.net)
+            assert not can_fuse(x, net.net, zero_padding=True)
             assert net(x).dtype == torch.bfloat16  # autocast still reaches the convolutions
 
 

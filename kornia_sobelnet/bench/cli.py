@@ -11,6 +11,7 @@ from pathlib import Path
 import torch
 
 from ..errors import require_extra
+from ..factory import image_scales_arg
 from .extractors import DEFAULT_METHODS, METHODS, PeerUnavailable, build_extractor
 
 __all__ = ["add_bench_parser", "markdown_table"]
@@ -40,7 +41,8 @@ def _build(names: list[str], args) -> tuple[list, dict[str, str]]:
     for n in names:
         try:
             extractors.append(build_extractor(n, args.max_keypoints, nms_size=args.nms_size, weights=args.weights,
-                                              precision=getattr(args, "precision", "fp32")))
+                                              precision=getattr(args, "precision", "fp32"),
+                                              image_scales=getattr(args, "image_scales", None)))
         except PeerUnavailable as e:
             skipped[n] = str(e)
     if not extractors:
@@ -153,7 +155,7 @@ def cmd_speed(args) -> None:
     skipped: dict[str, str] = {}
     rows = run_speed(_methods(args.methods), sizes, args.max_keypoints, args.threads, args.warmup, args.repeats,
                      args.batch, args.device, args.precision, args.weights, args.nms_size, skipped, args.schedule,
-                     args.load)
+                     args.load, args.image_scales)
     auto = resolve_precision("auto", torch.device(args.device))
     print(_header(args, "speed") + f" | device {args.device}, {args.precision}, batch {args.batch}, "
           f"{args.schedule} schedule ({args.repeats} rounds), {args.load} busy background process(es), "
@@ -284,6 +286,8 @@ def add_bench_parser(sub) -> None:
         p.add_argument("--max-keypoints", type=kp_type, default=max_kp, help=kp_help)
         p.add_argument("--nms-size", type=int, default=nms, help="SobelNet NMS window")
         p.add_argument("--weights", default=None, help="SobelNet/DesNet weights folder (default: packaged)")
+        p.add_argument("--image-scales", type=image_scales_arg, default=None, metavar="S[,S...]",
+                       help="our methods detect and describe on the image resized by each scale (default: 1)")
         p.add_argument("--threads", type=int, default=2)
         p.add_argument("--out", default="bench_out", help="folder for JSON and plots")
         p.add_argument("--no-progress", action="store_true")

@@ -185,28 +185,32 @@ def _disk(n: int, **_) -> Callable:
 
 
 def _sobelnet(config: str | None, desnet_precision: str = "auto", untrained: str | None = None,
-              threads: str | None = "auto") -> Callable[..., Callable]:
+              threads: str | None = "auto", fixed_scales: tuple[float, ...] | None = None) -> Callable[..., Callable]:
     """SobelNet + DesNet of a named configuration (None: the package default); ``untrained``: ``"det:SEED"`` a
     randomly initialised SobelNet with the packaged DesNet, ``"all:SEED"`` both networks random; ``threads``: the
-    feature's thread policy (``None``: torch's fixed setting)."""
+    feature's thread policy (``None``: torch's fixed setting); ``fixed_scales``: this method's ``image_scales``,
+    whatever ``--image-scales`` says."""
 
-    def build(n: int, nms_size: int = 15, weights: str | None = None, precision: str = "fp32", **_) -> Callable:
+    def build(n: int, nms_size: int = 15, weights: str | None = None, precision: str = "fp32",
+              image_scales: tuple[float, ...] | None = None, **_) -> Callable:
         import contextlib
 
         from ..factory import build_feature
         from ..feature import AUTOCAST_DTYPES
 
         which, seed = untrained.split(":") if untrained else (None, None)
+        image_scales = fixed_scales if fixed_scales is not None else image_scales
         if which == "all":
             from ..feature import DEFAULT_CONFIG, SobelNetDesNet
 
             torch.manual_seed(int(seed))
             feat = SobelNetDesNet(pretrained=False, num_features=n, nms_size=nms_size, config=config or DEFAULT_CONFIG,
-                                  desnet_precision=desnet_precision, threads=threads).eval()
+                                  desnet_precision=desnet_precision, threads=threads,
+                                  **({} if image_scales is None else {"image_scales": tuple(image_scales)})).eval()
         else:
             feat = build_feature(weights, n, nms_size, "cpu", say=lambda *_: None, config=config,
                                  desnet_precision=desnet_precision, untrained=None if seed is None else int(seed),
-                                 threads=threads)
+                                 threads=threads, image_scales=image_scales)
         amp = AUTOCAST_DTYPES[precision]
 
         def fn(image):
@@ -235,6 +239,8 @@ SOBELNET_METHODS: dict[str, tuple] = {
     "sobelnet-paper-untrained-s1": ("paper", "fp32", "det:1"),
     "sobelnet-random": (None, "auto", "all:0"),
     "sobelnet-fixed-threads": (None, "auto", None, None),  # the default without its thread policy (speed bench)
+    "sobelnet-ms": (None, "auto", None, "auto", (1.0, 0.7071)),  # + a coarser scale: wide baselines (docs/results.md)
+    "sobelnet-ms-budget": (None, "auto", None, "auto", (0.7071, 0.5)),  # a multi-scale set at the default's time
 }
 
 

@@ -122,7 +122,8 @@ def percentile(values: list[float], q: float) -> float:
 def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: int = 2048, threads: int = 2,
               warmup: int = 3, repeats: int = 10, batch: int = 1, device: str = "cpu", precision: str = "fp32",
               weights: str | None = None, nms_size: int = 5, skipped: dict | None = None,
-              schedule: str = "interleaved", load: int = 0) -> list[SpeedRow]:
+              schedule: str = "interleaved", load: int = 0, image_scales: tuple[float, ...] | None = None
+              ) -> list[SpeedRow]:
     """Rows of (method, part, size) timings.
 
     Every method's ``extract`` row starts from the same thing: the 8-bit ``HxWx3`` RGB array of a file, through
@@ -134,7 +135,9 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
     that all of them see the same machine: a ratio (to SIFT, 1280x960 to 640x480) is not moved by the machine
     getting slower or faster between two blocks of calls. ``"blocked"`` times each one ``repeats`` times in a row
     (caches stay warm with one method's data: faster absolute times). Warm-up calls (and the peak RSS) are per
-    job in both schedules. ``load`` busy processes (:func:`busy_load`) run during warm-up and timing."""
+    job in both schedules. ``load`` busy processes (:func:`busy_load`) run during warm-up and timing.
+    ``image_scales``: our methods' multi-scale option (the network rows then sum every scale's pass)."""
+    from ..detector import image_levels
     from ..feature import AUTOCAST_DTYPES
     from ..ops import to_gray_tensor
     from .extractors import SOBELNET_METHODS, PeerUnavailable, build_extractor
@@ -164,7 +167,8 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
             skipped[name] = f"peers are timed on the CPU only (asked for {device})"
             continue
         try:
-            built[name] = build_extractor(name, num_features, nms_size=nms_size, weights=weights)
+            built[name] = build_extractor(name, num_features, nms_size=nms_size, weights=weights,
+                                          image_scales=image_scales)
         except PeerUnavailable as e:
             skipped[name] = str(e)
             continue
@@ -176,16 +180,20 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
         image = _test_image(h, w)
         for name, ex in built.items():
             feat = ex.feature
-            macs = None if feat is None else {"SobelNet": feat.sobelnet.macs(h, w), "DesNet": feat.desnet.macs(h, w)}
+            macs = None if feat is None else feat.macs(h, w)
             g = None if macs is None else (macs["SobelNet"] + macs["DesNet"]) / 1e9
             jobs.append(_Job(SpeedRow(name, "extract", size, 1, 0.0, 0.0, gmacs=g),
                              in_ctx(lambda ex=ex, image=image: ex(image), False), []))
             if feat is None:
                 continue
             gray = to_gray_tensor(image).to(device).repeat(batch, 1, 1, 1)
+            levels = image_levels(gray, feat.detector.conf["image_scales"])  # [(0, gray)] for one scale
+            one = gray.new_zeros(batch, 1, 2)
             parts = {
-                "SobelNet": lambda feat=feat, gray=gray: feat.sobelnet(gray),
-                "DesNet": lambda feat=feat, gray=gray: feat.descriptor.describe(gray, gray.new_zeros(batch, 1, 2)),
+                "SobelNet": lambda feat=feat, levels=levels: [feat.sobelnet(im) for _, im in levels],
+                "DesNet": lambda feat=feat, levels=levels, one=one, size=tuple(gray.shape[-2:]): [
+                    feat.descriptor.describe_levels([(i, im)], one, torch.full_like(one[..., 0], i, dtype=torch.long),
+                                                    size) for i, im in levels],
             }
             for part, fn in parts.items():
                 jobs.append(_Job(SpeedRow(name, part, size, batch, 0.0, 0.0, gmacs=macs[part] / 1e9),
