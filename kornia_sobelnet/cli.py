@@ -35,8 +35,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-keypoints", type=int, default=2048, help="keypoints per image (top-k)")
     p.add_argument("--nms-size", type=int, default=5, help="NMS window in pixels, odd (paper: 15 HPatches, 3 ETH)")
     p.add_argument("--image-scales", type=image_scales_arg, default=None, metavar="S[,S...]",
-                   help="detect and describe on the image resized by each scale, e.g. 0.84,0.6 (more accurate, "
-                        "~1.3x the time: docs/results.md); default: 1 (the image as it is)")
+                   help="detect and describe on the image resized by each scale, e.g. 1,0.7071 (wide baselines, "
+                        "~1.6x the time: docs/results.md); default: 1 (the image as it is)")
 
 
 #: where ``demo`` and ``plot-log`` write by default (ignored by git)
@@ -115,8 +115,8 @@ def cmd_match(args: argparse.Namespace, feat=None) -> dict:
 
 def cmd_demo(args: argparse.Namespace) -> dict:
     check_output_file(args.out)
-    feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,
-                         desnet_precision=args.desnet_precision, image_scales=args.image_scales)  # first line: which weights
+    feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,  # says
+                         desnet_precision=args.desnet_precision, image_scales=args.image_scales)  # which weights
     im0, im1, h = sample_pair()
     print(f"demo: matching the shipped pair {im0.name} -> {im1.name} (HPatches v_graffiti, viewpoint change)")
     args.image0, args.image1, args.gt_homography = str(im0), str(im1), str(h)

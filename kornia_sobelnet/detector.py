@@ -6,6 +6,7 @@ as the images one by one (kornia's MultiResolutionDetector is batch-1 only).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import torch
@@ -26,7 +27,7 @@ from .ops import (
 from .sobelnet import SobelNet
 
 __all__ = ["Keypoints", "detect_keypoints", "detect_with_conf", "edge_like", "normalize_scores", "SobelNetDetector",
-           "detector_default_conf", "image_levels", "merge_levels", "check_image_scales"]
+           "detector_default_conf", "image_levels", "merge_levels", "keypoints_at_levels", "check_image_scales"]
 
 detector_default_conf: dict[str, Any] = {
     "num_features": 2048,  # top-k slots per image (paper: 5k for HPatches / FM-Bench, 20k for ETH)
@@ -275,6 +276,23 @@ def merge_levels(found: list[tuple[int, Keypoints]], sizes: list[tuple[int, int]
             level.gather(1, order) * keep)
 
 
+def keypoints_at_levels(levels: list[tuple[int, torch.Tensor]], image_size: tuple[int, int],
+                        detect: Callable[[torch.Tensor, torch.Tensor | None], Keypoints], k: int,
+                        mask: torch.Tensor | None = None) -> tuple[Keypoints, torch.Tensor]:
+    """Keypoints and level indices (B, N) from the resized images of :func:`image_levels`: ``detect(image, mask)``
+    on each level (``mask`` resized to it, nearest), then :func:`merge_levels` (one level at the image's own size:
+    its keypoints as they are). Shared by :class:`SobelNetDetector` and the onnxruntime path."""
+    found, sizes = [], []
+    for i, img in levels:
+        m = None if mask is None else F.interpolate(mask[:, :1].float(), size=img.shape[-2:], mode="nearest")
+        found.append((i, detect(img, m)))
+        sizes.append(tuple(img.shape[-2:]))
+    if len(found) == 1 and sizes[0] == tuple(image_size):
+        i, kp = found[0]
+        return kp, torch.full_like(kp.mask, i, dtype=torch.long) * kp.mask
+    return merge_levels(found, sizes, image_size, k)
+
+
 class SobelNetDetector(nn.Module):
     r"""SobelNet + :func:`detect_keypoints` as a kornia detector: ``image -> (lafs, responses)``.
 
@@ -316,12 +334,18 @@ class SobelNetDetector(nn.Module):
     def keypoints_with_levels(self, image: torch.Tensor, mask: torch.Tensor | None = None
                               ) -> tuple[Keypoints, torch.Tensor | None]:
         """:meth:`keypoints` and the index into ``image_scales`` of each slot's scale (None for one scale)."""
-        self.check_mask(image, mask)
         if not self.multiscale:
+            self.check_mask(image, mask)
             return self._detect(image, mask), None
-        check_image(image)  # before resizing: a bad image is named as the user gave it
+        return self.keypoints_of_levels(self.levels(image, mask), tuple(image.shape[-2:]), mask)
+
+    def levels(self, image: torch.Tensor, mask: torch.Tensor | None = None) -> list[tuple[int, torch.Tensor]]:
+        """:func:`image_levels` of ``image`` for ``image_scales``, after the checks of the image and ``mask`` (before
+        resizing: a bad image is named as the user gave it)."""
+        self.check_mask(image, mask)
+        check_image(image)
         check_dtype(image, self.sobelnet)
-        return self.keypoints_of_levels(image_levels(image, self.conf["image_scales"]), tuple(image.shape[-2:]), mask)
+        return image_levels(image, self.conf["image_scales"])
 
     @staticmethod
     def check_mask(image: torch.Tensor, mask: torch.Tensor | None) -> None:
@@ -334,15 +358,7 @@ class SobelNetDetector(nn.Module):
                             mask: torch.Tensor | None = None) -> tuple[Keypoints, torch.Tensor]:
         """:meth:`keypoints_with_levels` from the resized images of :func:`image_levels` (shared with the
         descriptor)."""
-        found, sizes = [], []
-        for i, img in levels:
-            m = None if mask is None else F.interpolate((mask[:, :1] > 0).float(), size=img.shape[-2:], mode="nearest")
-            found.append((i, self._detect(img, m)))
-            sizes.append(tuple(img.shape[-2:]))
-        if len(found) == 1 and sizes[0] == tuple(image_size):
-            i, kp = found[0]
-            return kp, torch.full_like(kp.mask, i, dtype=torch.long) * kp.mask
-        return merge_levels(found, sizes, image_size, self.conf["num_features"])
+        return keypoints_at_levels(levels, image_size, self._detect, self.conf["num_features"], mask)
 
     def _detect(self, image: torch.Tensor, mask: torch.Tensor | None) -> Keypoints:
         score = self.sobelnet(image)

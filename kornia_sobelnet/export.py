@@ -15,10 +15,17 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from .detector import check_image_scales, detect_with_conf, detector_default_conf, image_levels, merge_levels
+from .detector import (
+    Keypoints,
+    check_image_scales,
+    detect_with_conf,
+    detector_default_conf,
+    image_levels,
+    keypoints_at_levels,
+)
 from .errors import require_extra
-from .feature import SobelNetDesNet, single_image_features
-from .ops import ArrayLike, check_image, image_to_level_xy, sample_descriptors, to_gray_tensor
+from .feature import SobelNetDesNet, describe_at_levels, single_image_features
+from .ops import ArrayLike, check_image, sample_descriptors, to_gray_tensor
 
 __all__ = ["export_onnx", "OnnxSobelNetDesNet"]
 
@@ -83,6 +90,7 @@ class OnnxSobelNetDesNet:
         self.conf = {**detector_default_conf, **{k: v for k, v in saved.items() if k in detector_default_conf}, **conf}
         self.conf["image_scales"] = check_image_scales(self.conf["image_scales"])
         self.stride = 8
+        self.dim = int(self.desnet.get_outputs()[0].shape[1])  # the descriptor size (static in the exported graph)
 
     def _run(self, sess, image: torch.Tensor) -> torch.Tensor:
         return torch.from_numpy(sess.run(None, {"image": image.numpy()})[0])
@@ -96,15 +104,15 @@ class OnnxSobelNetDesNet:
         # the multi-scale path of SobelNetDesNet (image_levels / merge_levels), with the exported networks
         size = tuple(img.shape[-2:])
         levels = [(i, im.contiguous()) for i, im in image_levels(img, scales)]
-        found = [(i, detect_with_conf(self._run(self.sobelnet, im), self.conf)) for i, im in levels]
-        kp, level = merge_levels(found, [tuple(im.shape[-2:]) for _, im in levels], size, self.conf["num_features"])
-        descs = None
-        for i, im in levels:
-            d = sample_descriptors(self._run(self.desnet, im), image_to_level_xy(kp.xy, tuple(im.shape[-2:]), size),
-                                   self.stride)
-            own = (level == i)[..., None]
-            descs = d * own if descs is None else torch.where(own, d, descs)
+        kp, level = keypoints_at_levels(levels, size, self._detect, self.conf["num_features"])
+        descs = describe_at_levels(levels, kp.xy, level, size, self._describe, self.dim)
         return kp, descs * kp.mask[..., None]
+
+    def _detect(self, image: torch.Tensor, mask: torch.Tensor | None) -> Keypoints:
+        return detect_with_conf(self._run(self.sobelnet, image), self.conf)
+
+    def _describe(self, image: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
+        return sample_descriptors(self._run(self.desnet, image), xy, self.stride)
 
     def extract(self, image: ArrayLike) -> dict[str, torch.Tensor]:
         img = to_gray_tensor(image).float().contiguous()

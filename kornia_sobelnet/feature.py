@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -14,13 +15,13 @@ from torch import nn
 
 from .desnet import DesNet, desnet_configs
 from .detector import Keypoints, SobelNetDetector, check_image_scales, detector_default_conf, image_levels
-from .ops import ArrayLike, check_dtype, check_image, image_to_level_xy, to_gray_tensor
+from .ops import ArrayLike, check_image, image_to_level_xy, to_gray_tensor
 from .perf import ThreadPolicy, warm_malloc
 from .sobelnet import SobelNet, sobelnet_configs
 from .weights import config_weights_name, packaged_weights
 
-__all__ = ["DesNetDescriptor", "SobelNetDesNet", "default_conf", "CONFIGS", "DEFAULT_CONFIG", "CONFIG_IMAGE_SCALES",
-           "WIDE_BASELINE_SCALES", "AUTOCAST_DTYPES",
+__all__ = ["DesNetDescriptor", "describe_at_levels", "SobelNetDesNet", "default_conf", "CONFIGS", "DEFAULT_CONFIG",
+           "CONFIG_IMAGE_SCALES", "WIDE_BASELINE_SCALES", "AUTOCAST_DTYPES",
            "PRECISIONS", "resolve_precision", "native_cpu_bf16"]
 
 #: Everything a user may set, at a glance: the detector options of :data:`detector_default_conf`, plus
@@ -90,6 +91,26 @@ def single_image_features(kp: Keypoints, descs: torch.Tensor, img: torch.Tensor)
     }
 
 
+def describe_at_levels(levels: list[tuple[int, torch.Tensor]], xy: torch.Tensor, level: torch.Tensor,
+                       image_size: tuple[int, int], describe: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+                       dim: int) -> torch.Tensor:
+    """Descriptors (B, N, ``dim``) of image points ``xy`` (B, N, 2), each from ``describe(level_image, level_xy)``
+    on its own level (``level`` (B, N), indices of :func:`~kornia_sobelnet.detector.image_levels`' levels); a level
+    without keypoints is not described. Shared by :class:`DesNetDescriptor` and the onnxruntime path."""
+    out = xy.new_zeros(*xy.shape[:-1], dim)
+    for i, im in levels:
+        own = level == i
+        if not bool(own.any()):
+            continue
+        if xy.shape[0] == 1:  # one image: sample only this level's keypoints
+            idx = own[0].nonzero().squeeze(1)
+            out[:, idx] = describe(im, image_to_level_xy(xy[:, idx], tuple(im.shape[-2:]), image_size)).to(out.dtype)
+        else:
+            d = describe(im, image_to_level_xy(xy, tuple(im.shape[-2:]), image_size))
+            out = torch.where(own[..., None], d.to(out.dtype), out)
+    return out
+
+
 class DesNetDescriptor(nn.Module):
     r"""kornia descriptor interface for DesNet: ``(img, lafs) -> descs`` sampled at the LAF centres.
 
@@ -112,8 +133,8 @@ class DesNetDescriptor(nn.Module):
 
     def describe(self, img: torch.Tensor, xy: torch.Tensor, level: torch.Tensor | None = None) -> torch.Tensor:
         """Float32 descriptors (B, N, D) at pixel positions ``xy`` (B, N, 2), DesNet run in ``precision``; with
-        ``level`` (B, N) (:meth:`~kornia_sobelnet.detector.SobelNetDetector.keypoints_with_levels`), each keypoint is described on the image
-        resized by ``image_scales[level]``, as it was detected."""
+        ``level`` (B, N) (:meth:`~kornia_sobelnet.detector.SobelNetDetector.keypoints_with_levels`), each keypoint is
+        described on the image resized by ``image_scales[level]``, as it was detected."""
         if level is None or self.image_scales == (1.0,):
             return self._describe(img, xy)
         return self.describe_levels(image_levels(img, self.image_scales), xy, level, tuple(img.shape[-2:]))
@@ -122,19 +143,7 @@ class DesNetDescriptor(nn.Module):
                         image_size: tuple[int, int]) -> torch.Tensor:
         """:meth:`describe` from the resized images of :func:`~kornia_sobelnet.detector.image_levels`: DesNet runs
         once per level that holds a keypoint, and each keypoint takes the descriptor of its own level."""
-        out = xy.new_zeros(*xy.shape[:-1], self.desnet.dim)
-        for i, im in levels:
-            own = level == i
-            if not bool(own.any()):
-                continue
-            if xy.shape[0] == 1:  # one image: sample only this level's keypoints
-                idx = own[0].nonzero().squeeze(1)
-                pts = image_to_level_xy(xy[:, idx], tuple(im.shape[-2:]), image_size)
-                out[:, idx] = self._describe(im, pts).to(out.dtype)
-            else:
-                d = self._describe(im, image_to_level_xy(xy, tuple(im.shape[-2:]), image_size))
-                out = torch.where(own[..., None], d.to(out.dtype), out)
-        return out
+        return describe_at_levels(levels, xy, level, image_size, self._describe, self.desnet.dim)
 
     def _describe(self, img: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
         amp = AUTOCAST_DTYPES[resolve_precision(self.precision, img.device)]
@@ -297,9 +306,7 @@ class SobelNetDesNet(LocalFeature):
             kp = self.detector.keypoints(img, mask)
             descs = self.descriptor.describe(img, kp.xy)
         else:  # the resized images are made once for both networks
-            self.detector.check_mask(img, mask)
-            check_dtype(img, self.sobelnet)  # before resizing (check_image ran in _gray)
-            levels = image_levels(img, self.detector.conf["image_scales"])
+            levels = self.detector.levels(img, mask)
             kp, level = self.detector.keypoints_of_levels(levels, tuple(img.shape[-2:]), mask)
             descs = self.descriptor.describe_levels(levels, kp.xy, level, tuple(img.shape[-2:]))
         return kp, descs * kp.mask[..., None].to(img.dtype)

@@ -286,7 +286,7 @@ def can_fuse(x: torch.Tensor, net: torch.nn.Module, zero_padding: bool = False) 
         return False
     if torch.is_grad_enabled() and (x.requires_grad or any(p.requires_grad for p in net.parameters())):
         return False
-    if torch.is_autocast_enabled("cpu"):
+    if _autocast_on("cpu"):
         return False
     convs = [m for m in net.modules() if isinstance(m, torch.nn.Conv2d)]
     return all(m.weight.dtype == torch.float32 and (m.padding_mode == "zeros" or not zero_padding) for m in convs)

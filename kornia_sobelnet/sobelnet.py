@@ -171,7 +171,7 @@ class SobelNet(PretrainedMixin, nn.Module):
         "valid": the same numbers as padding before each convolution everywhere but within that reach of the
         border (tested), which the detector's default 8 px ``border`` removes, and one pad of one channel instead
         of one of ``channels`` per layer; at CPU float32 inference each ReLU runs inside its convolution
-        (:func:`~kornia_sobelnet.ops.fused_conv`): the fast SobelNet 11 % faster (docs/benchmarks.md). Otherwise
+        (:func:`~kornia_sobelnet.ops.fused_conv`): the fast SobelNet 22.6 -> 20.1 ms at 538x403 on 2 threads. Otherwise
         (the ``paper`` SobelNet, whose reach would touch keypoints) each convolution pads itself, as trained."""
         block = self.levels[0 if self.conf["share_weights"] else i]
         if not self.pads_once():

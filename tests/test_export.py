@@ -9,13 +9,13 @@ from kornia_sobelnet.cli import main  # noqa: E402
 from kornia_sobelnet.export import OnnxSobelNetDesNet, export_onnx  # noqa: E402
 
 
-@pytest.mark.parametrize("config", ["fast", "paper"])
-def test_onnx_matches_pytorch(tmp_path, graffiti, config):
+@pytest.mark.parametrize(("config", "image_scales"), [("fast", (1.0,)), ("paper", (1.0,)), ("fast", (1.0, 0.7071))])
+def test_onnx_matches_pytorch(tmp_path, graffiti, config, image_scales):
     torch.manual_seed(0)
     # integer peaks: with random weights the maps are nearly flat and the sub-pixel parabola amplifies the 1e-6
     # differences between the runtimes (score maps agree to ~1e-6, asserted below)
     feat = SobelNetDesNet(pretrained=False, config=config, num_features=500, nms_size=5, subpixel=False,
-                          desnet_precision="fp32").eval()  # the ONNX graphs are float32
+                          desnet_precision="fp32", image_scales=image_scales).eval()  # the ONNX graphs are float32
     export_onnx(feat, tmp_path)
     ort_feat = OnnxSobelNetDesNet(tmp_path, num_features=500, nms_size=5, subpixel=False)
     assert ort_feat.conf["image_scales"] == feat.conf["image_scales"]  # read from extraction.json
