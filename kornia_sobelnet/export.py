@@ -25,7 +25,7 @@ from .detector import (
 )
 from .errors import require_extra
 from .feature import SobelNetDesNet, describe_at_levels, single_image_features
-from .ops import ArrayLike, check_image, sample_descriptors, to_gray_tensor
+from .ops import ArrayLike, check_image, min_image_size, sample_descriptors, to_gray_tensor
 
 __all__ = ["export_onnx", "OnnxSobelNetDesNet"]
 
@@ -52,7 +52,7 @@ def export_onnx(feat: SobelNetDesNet, out_dir: str | Path, opset: int = 18) -> t
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     example = torch.rand(1, 1, 96, 128)
-    h, w = torch.export.Dim("height", min=32, max=8192), torch.export.Dim("width", min=32, max=8192)
+    h, w = (torch.export.Dim(n, min=min_image_size, max=8192) for n in ("height", "width"))  # what check_image accepts
     paths = []
     for name, net in (("sobelnet", feat.sobelnet), ("desnet", feat.desnet)):
         path = out / f"{name}.onnx"

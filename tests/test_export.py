@@ -31,6 +31,11 @@ def test_onnx_matches_pytorch(tmp_path, graffiti, config, image_scales):
         assert same.float().mean() > 0.97, f"{same.float().mean():.3f} of the keypoints agree"
         torch.testing.assert_close(out["descriptors"][same], ref["descriptors"][j[same]], atol=1e-4, rtol=0)
         torch.testing.assert_close(out["scores"][same], ref["scores"][j[same]], atol=1e-5, rtol=1e-4)
+    # the smallest images torch accepts (16 px a side, the graphs' declared minimum too) run through the graphs
+    tiny = graffiti[0][..., 100:120, 200:224]
+    with torch.no_grad():
+        torch.testing.assert_close(ort_feat._run(ort_feat.sobelnet, tiny), feat.sobelnet(tiny), atol=1e-5, rtol=0)
+    assert ort_feat.extract(tiny)["keypoints"].shape == feat.extract(tiny)["keypoints"].shape
 
 
 def test_export_cli(tmp_path, capsys):
