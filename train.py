@@ -24,11 +24,16 @@ def main(cfg: DictConfig) -> None:
     try:
         run(cfg)
     except ours as e:  # a bad setting or file: one line, exit 2
-        sys.exit(f"error: {e}")
+        _bad_input(e)
     except InstantiationException as e:  # raised while building an object of the config
         if isinstance(e.__cause__, ours):
-            sys.exit(f"error: {e.__cause__}")
+            _bad_input(e.__cause__)
         raise
+
+
+def _bad_input(e: BaseException) -> None:
+    print(f"error: {e}", file=sys.stderr)
+    sys.exit(2)
 
 
 def run(cfg: DictConfig) -> None:

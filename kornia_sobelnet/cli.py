@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import sys
 import tempfile
 import time
@@ -285,6 +286,7 @@ def main(argv: list[str] | None = None) -> int:
         pass
 
     args = parser.parse_args(argv)  # usage errors exit 2 (argparse)
+    args.command = "kornia-sobelnet " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
     try:
         rc = args.func(args)
     except KeyboardInterrupt:

@@ -53,14 +53,15 @@ def sample_pair() -> tuple[Path, Path, Path]:
 
 def build_feature(weights: str | None, max_keypoints: int, nms_size: int, device: str, say=print,
                   config: str | None = None, desnet_precision: str = "auto", untrained: int | None = None,
-                  threads: str | None = "auto", image_scales: tuple[float, ...] | None = None) -> SobelNetDesNet:
+                  threads: str | None = "auto", image_scales: tuple[float, ...] | None = None,
+                  score_ratio: float | None = None) -> SobelNetDesNet:
     """The extractor a command uses: ``--weights`` folder, else packaged weights of ``config`` (default:
     :data:`~kornia_sobelnet.feature.DEFAULT_CONFIG`), else random (and says so).
 
     ``untrained=seed`` builds the same architecture with a randomly initialised **SobelNet** (seeded) and the
     packaged DesNet: the baseline that shows what the detector's training adds (``bench ... sobelnet-untrained``).
     ``image_scales``: the multi-scale option of :data:`~kornia_sobelnet.detector.detector_default_conf` (None: the
-    default).
+    default). ``score_ratio``: the detector's relative score threshold (None: the default).
     """
     config = config or DEFAULT_CONFIG
     check_device(device)
@@ -68,6 +69,8 @@ def build_feature(weights: str | None, max_keypoints: int, nms_size: int, device
           "threads": threads}
     if image_scales is not None:
         kw["image_scales"] = tuple(image_scales)
+    if score_ratio is not None:
+        kw["score_ratio"] = float(score_ratio)
     if untrained is not None:
         feat = SobelNetDesNet(pretrained=SobelNetDesNet.has_packaged_weights(config), **kw)
         torch.manual_seed(untrained)

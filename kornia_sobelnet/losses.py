@@ -263,7 +263,7 @@ def circle_loss(sim: torch.Tensor, m: float = 0.1, gamma: float = 1.0) -> torch.
 
 def similarity_distillation_loss(student: torch.Tensor, teacher: torch.Tensor, temperature: float = 0.1
                                  ) -> torch.Tensor:
-    r"""Relational distillation of descriptors (not in the paper; the ``model.teacher`` option of issue 15).
+    r"""Relational distillation of descriptors (not in the paper; the ``model.teacher`` option).
 
     With the student's similarity matrix :math:`S = f_0 f_1^T` and the teacher's :math:`T = t_0 t_1^T` over the
     same N sampled point pairs (both (N, N), rows = view 0), each row and each column of :math:`T / \tau` and

@@ -51,6 +51,18 @@ def mutual_nn_pairs(dist: torch.Tensor) -> torch.Tensor:
     return torch.stack([i0[keep], nn01[keep]], dim=1)
 
 
+def _repeat_distances(kp0: torch.Tensor, kp1: torch.Tensor, h_01: torch.Tensor, size0: tuple[int, int],
+                      size1: tuple[int, int]) -> tuple[torch.Tensor, int]:
+    """Distances (px) of the mutual-nearest (warped keypoint 0, keypoint 1) pairs in the shared view, and min(n0, n1)."""
+    m0, m1 = shared_view(kp0, kp1, h_01, size0, size1)
+    w0, p1 = warp_points(h_01, kp0[m0]), kp1[m1]
+    n = min(w0.shape[0], p1.shape[0])
+    if n == 0:
+        return torch.empty(0), 0
+    pairs = mutual_nn_pairs(torch.cdist(w0, p1))
+    return (w0[pairs[:, 0]] - p1[pairs[:, 1]]).norm(dim=1), n
+
+
 def repeatability(kp0: torch.Tensor, kp1: torch.Tensor, h_01: torch.Tensor, size0: tuple[int, int],
                   size1: tuple[int, int], threshold: float = 3.0) -> tuple[float, int]:
     r"""Keypoint repeatability (%Rep of Table I) and the number of keypoints in the shared view.
@@ -59,14 +71,18 @@ def repeatability(kp0: torch.Tensor, kp1: torch.Tensor, h_01: torch.Tensor, size
     mutual nearest neighbours within ``threshold`` px are the possible matches; Rep = matches / min(n0, n1).
     Returns (rep, min(n0, n1)); rep is 0 when a shared view holds no keypoint.
     """
-    m0, m1 = shared_view(kp0, kp1, h_01, size0, size1)
-    w0, p1 = warp_points(h_01, kp0[m0]), kp1[m1]
-    n = min(w0.shape[0], p1.shape[0])
-    if n == 0:
-        return 0.0, 0
-    pairs = mutual_nn_pairs(torch.cdist(w0, p1))
-    d = (w0[pairs[:, 0]] - p1[pairs[:, 1]]).norm(dim=1)
-    return float((d <= threshold).sum()) / n, n
+    d, n = _repeat_distances(kp0, kp1, h_01, size0, size1)
+    return (float((d <= threshold).sum()) / n, n) if n else (0.0, 0)
+
+
+def localisation(kp0: torch.Tensor, kp1: torch.Tensor, h_01: torch.Tensor, size0: tuple[int, int],
+                 size1: tuple[int, int], fine: float = 1.0, coarse: float = 3.0) -> float:
+    r"""Keypoint localisation: of the keypoints that repeat within ``coarse`` px (:func:`repeatability`'s pairs),
+    the share that repeat within ``fine`` px (0 when none repeats). Separates where a detector fires from how
+    precisely: a low value caps MMA@1 whatever the descriptor."""
+    d, _ = _repeat_distances(kp0, kp1, h_01, size0, size1)
+    rep = d <= coarse
+    return float((d[rep] <= fine).sum()) / int(rep.sum()) if bool(rep.any()) else 0.0
 
 
 def match_errors(kp0: torch.Tensor, kp1: torch.Tensor, matches: torch.Tensor, h_01: torch.Tensor,

@@ -274,7 +274,8 @@ def test_untrained_baselines_keep_the_architecture_and_the_desnet():
 def test_make_val_builds_a_held_out_hpatches_set(tmp_path, capsys):
     from kornia.geometry.transform import warp_perspective
 
-    from kornia_sobelnet.data.dataset import list_images, sample_images_root, split_files
+    from kornia_sobelnet.data.dataset import list_images, sample_images_root
+    from kornia_sobelnet.data.split import read_file_list, split_files
     from kornia_sobelnet.io import read_image
 
     photos = sample_images_root() / "photos"
@@ -285,9 +286,17 @@ def test_make_val_builds_a_held_out_hpatches_set(tmp_path, capsys):
     pairs = read_sequences(out)
     assert len(pairs) == 10 and {p.split for p in pairs} == {"v", "i"}
     manifest = json.loads((out / "manifest.json").read_text())
-    train, held = split_files(list_images(photos), 0.4, 0)
+    train, held = split_files(list_images(photos), photos, 0.4)
     sources = {photos / s["source"] for s in manifest["sequences"]}
     assert sources <= set(held) and not sources & set(train)  # never a training photo
+    assert set(read_file_list(out / "held_out.txt", photos)) == set(held)  # the list training runs refuse
+    other = tmp_path / "val7"  # another seed draws other changes of the same held-out photos
+    assert main(["bench", "make-val", str(photos), "--out", str(other), "--sequences", "2", "--val-fraction", "0.4",
+                 "--longest", "200", "--seed", "7", "--no-progress"]) == 0
+    assert (other / "held_out.txt").read_text() == (out / "held_out.txt").read_text()
+    seq = next(p.image0.parent.name for p in pairs if p.split == "v")
+    assert (other / seq / "1.png").read_bytes() == (out / seq / "1.png").read_bytes()
+    assert (other / seq / "H_1_2").read_text() != (out / seq / "H_1_2").read_text()
     for p in pairs:
         ref, tgt = read_image(p.image0), read_image(p.image1)
         h = torch.from_numpy(p.H).float()
@@ -335,7 +344,7 @@ def test_memory_cli_measures_a_fresh_process(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_a_100_megapixel_image_stays_under_3_gb():
-    """Issue 14's bound: a 10000 x 10000 8-bit image peaks under 3 GB resident in total (the whole-image paths
+    """The memory bound: a 10000 x 10000 8-bit image peaks under 3 GB resident in total (the whole-image paths
     needed 5.2 GB): above stream_pixels every SobelNet level, the detection and DesNet run in row strips."""
     from kornia_sobelnet.bench.memory import measure_in_child
 
@@ -361,3 +370,36 @@ def test_bench_multiscale_methods_and_image_scales_option(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["bench", "homography", str(tmp_path), "--image-scales", "2,-1"])
     assert "--image-scales" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["sobelnet-one-thread", "xfeat-one-thread", "xfeat-thread-policy"])
+def test_speed_control_rows_run_and_restore_the_thread_count(name, monkeypatch):
+    """The busy-core control rows: the same method pinned to one thread per call (or run under the default's thread
+    policy, which tries 1 and all threads); the caller's torch thread count is restored after each call."""
+    try:
+        ex = build_extractor(name, 256, nms_size=5)
+    except PeerUnavailable as e:
+        pytest.skip(str(e))
+    img = (np.random.default_rng(0).random((96, 128, 3)) * 255).astype(np.uint8)
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    calls, real = [], torch.set_num_threads
+    monkeypatch.setattr(torch, "set_num_threads", lambda n: (calls.append(n), real(n))[1])
+    try:
+        feats = [ex(img) for _ in range(30)]
+        after = torch.get_num_threads()
+    finally:
+        real(before)
+    assert all(f.keypoints.shape[0] > 0 and f.descriptors.shape[0] == f.keypoints.shape[0] for f in feats)
+    assert after == 2
+    if name.endswith("one-thread"):
+        assert calls[:2] == [1, 2] and set(calls) == {1, 2} and calls.count(1) == 30
+    else:  # the policy explores one thread at least once in 30 calls and always comes back to the caller's 2
+        assert 1 in calls and calls[-1] == 2
+
+
+def test_score_ratio_option_reaches_the_detector(tmp_path):
+    img = (np.clip(np.random.default_rng(1).normal(0.5, 0.2, (120, 160, 3)), 0, 1) * 255).astype(np.uint8)
+    loose = build_extractor("sobelnet", 2048, nms_size=3)(img).keypoints.shape[0]
+    strict = build_extractor("sobelnet", 2048, nms_size=3, score_ratio=0.5)(img).keypoints.shape[0]
+    assert 0 < strict < loose

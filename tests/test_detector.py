@@ -180,9 +180,9 @@ def test_rendered_polygons_have_their_corners_where_drawn():
 
 
 def test_gaussian_loss_training_taught_the_paper_sobelnet_corners():
-    """Issue 15's check on images with known corners: the shipped `paper` SobelNet (trained with the Gaussian loss)
+    """A check on images with known corners: the shipped `paper` SobelNet (trained with the Gaussian loss)
     puts many of its keypoints on polygon vertices, untrained ones (two seeds) almost none. (The shipped `fast`
-    SobelNet, distilled from it, does not beat its untrained versions here: docs/results.md, "Localisation".)"""
+    SobelNet, distilled from it, does not beat its untrained versions here: `bench homography`'s %Loc@1 column.)"""
     from kornia_sobelnet.bench.corners import corner_scores
 
     trained = corner_scores(SobelNet(pretrained=True, config="paper").eval(), images=6)

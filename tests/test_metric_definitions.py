@@ -17,7 +17,7 @@ from kornia_sobelnet.bench.multiview import (
     select_pose,
     summarize_multiview,
 )
-from kornia_sobelnet.metrics import corner_error, repeatability
+from kornia_sobelnet.metrics import corner_error, localisation, repeatability
 
 SIZE = (200, 100)  # (W, H) of both images
 H_SHIFT = torch.tensor([[1.0, 0.0, 5.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # x1 = x0 + 5
@@ -35,6 +35,14 @@ def test_repeatability_by_hand():
     assert repeatability(KP0, KP1, H_SHIFT, SIZE, SIZE, 1.0) == (0.25, 4)  # only the 0 px pair
     assert repeatability(KP0, KP1, H_SHIFT, SIZE, SIZE, 3.0) == (0.5, 4)  # 0 and 2 px
     assert repeatability(KP0, KP1, H_SHIFT, SIZE, SIZE, 5.0) == (0.75, 4)  # 0, 2 and 4.5 px
+
+
+def test_localisation_by_hand():
+    # repeated within 3 px: the 0 px and the 2 px pairs; within 1 px of those: the 0 px one
+    assert localisation(KP0, KP1, H_SHIFT, SIZE, SIZE) == 0.5
+    assert localisation(KP0, KP1, H_SHIFT, SIZE, SIZE, fine=2.0) == 1.0
+    assert localisation(KP0, KP1, H_SHIFT, SIZE, SIZE, coarse=5.0) == 1 / 3  # 0 of 0 / 2 / 4.5 px
+    assert localisation(KP0[:0], KP1, H_SHIFT, SIZE, SIZE) == 0.0  # nothing repeats
 
 
 def _one_hot(idx):

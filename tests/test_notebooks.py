@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 from pathlib import Path
 
 import pytest
@@ -42,6 +43,9 @@ def test_notebook_executes(path, monkeypatch):
     assert "Traceback" not in text
     if path.stem == "matching_comparison":
         assert "| sobelnet | mutual NN |" in text and "no LightGlue weights exist for DesNet" in text
-        assert "LoFTR" in text and os.environ.get("LOFTR_WEIGHTS") is None or True
+        if os.environ.get("LOFTR_WEIGHTS") and Path(os.environ["LOFTR_WEIGHTS"]).is_file():
+            assert re.search(r"LoFTR: \d+ matches, MMA@3 \d\.\d{3}", text)
+        else:  # the offline cell says in one sentence why LoFTR did not run
+            assert "LoFTR skipped: its weights cannot be fetched offline" in text
     if path.stem == "sfm_eth" and (path.parents[1].parent / "shared" / "data" / "multiview").is_dir():
         assert "| Herz-Jesus-P8 | sobelnet |" in text

@@ -62,7 +62,7 @@ def test_instantiate(stage, tmp_path):
     opt = model.configure_optimizers()
     assert isinstance(opt, torch.optim.Adam)
     callbacks = [instantiate(c) for c in cfg.callbacks.values()]
-    assert [type(c).__name__ for c in callbacks] == ["ModelCheckpoint", "LastCheckpoint", "ExportWeights"]
+    assert [type(c).__name__ for c in callbacks] == ["ModelCheckpoint", "LastCheckpoint", "ExportWeights", "StepSeed"]
     loss = model.training_step(batch, 0)
     assert torch.isfinite(loss) and loss.requires_grad
 
@@ -326,3 +326,61 @@ def test_resume_from_a_foreign_last_checkpoint_replaces_it(tmp_path):
     _train(tmp_path, "stage=detector", "trainer.max_steps=4", "trainer.max_epochs=10")
     assert not (tmp_path / "checkpoints" / "last-v1.ckpt").exists()
     assert _step(last) == 4
+
+
+def _weights(path: Path) -> dict:
+    return torch.load(path, map_location="cpu", weights_only=True)["state_dict"]
+
+
+@pytest.mark.parametrize("stop", [2, 3], ids=["mid-epoch", "epoch-boundary"])
+def test_resume_equals_the_uninterrupted_run(tmp_path, stop):
+    """3 steps per epoch, 2 epochs: stopped at step ``stop`` and resumed, the run ends with the weights of the run
+    that never stopped (same batches, same augmentations, same sampled DesNet positions)."""
+    common = ["stage=descriptor", "arch=fast", "data.train_length=6", "data.val_pairs=2", "data.batch_size=2",
+              "data.crop=[64,96]", "trainer.max_epochs=2", "trainer.enable_progress_bar=false",
+              "trainer.num_sanity_val_steps=0", "callbacks.last_checkpoint.every_n_train_steps=1",
+              "data.transform.blur=1.0", "data.transform.noise=0.02"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+
+    def run(out: Path, *extra: str) -> None:
+        res = subprocess.run([sys.executable, str(REPO / "train.py"), f"paths.output_dir={out}", *common, *extra],
+                             cwd=out, env=env, capture_output=True, text=True, timeout=600)
+        assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+
+    straight, stopped = tmp_path / "straight", tmp_path / "stopped"
+    straight.mkdir()
+    stopped.mkdir()
+    run(straight)
+    run(stopped, f"trainer.max_steps={stop}")
+    assert _step(stopped / "checkpoints" / "last.ckpt") == stop
+    first = _weights(stopped / "desnet_last.pth")
+    run(stopped)
+    assert _step(stopped / "checkpoints" / "last.ckpt") == _step(straight / "checkpoints" / "last.ckpt") == 6
+    a, b = _weights(straight / "desnet_last.pth"), _weights(stopped / "desnet_last.pth")
+    assert any(not torch.equal(first[k], b[k]) for k in b)  # the resumed part trained
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=1e-5, atol=1e-6, msg=f"{k} differs after the resume")
+    assert (stopped / "train_files.txt").read_text() == (straight / "train_files.txt").read_text()
+
+
+def test_training_refuses_a_held_out_photo(tmp_path):
+    """A held_out.txt that lists a training photo stops the run before any step, in one line naming the photo."""
+    import shutil
+
+    from kornia_sobelnet.data.dataset import list_images, sample_images_root
+    from kornia_sobelnet.data.split import split_files
+
+    photos = tmp_path / "photos"
+    shutil.copytree(sample_images_root(), photos)
+    train, _ = split_files(list_images(photos), photos, 0.2)
+    victim = train[0].relative_to(photos).as_posix()
+    (tmp_path / "held.txt").write_text(f"# made by hand\n{victim}\n")
+    out = tmp_path / "run"
+    out.mkdir()
+    res = subprocess.run([sys.executable, str(REPO / "train.py"), f"paths.output_dir={out}", *QUICK,
+                          f"data.root={photos}", f"data.held_out={tmp_path / 'held.txt'}", "trainer.max_steps=1"],
+                         cwd=out, capture_output=True, text=True, timeout=300)
+    lines = [ln for ln in res.stderr.splitlines() if ln.startswith("error:")]
+    assert res.returncode == 2 and len(lines) == 1, res.stderr[-2000:]
+    assert "held-out photo" in lines[0] and victim in lines[0] and "held.txt" in lines[0]
+    assert not (out / "checkpoints").exists()

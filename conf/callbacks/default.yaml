@@ -17,3 +17,6 @@ export_weights:               # sobelnet.pth / desnet.pth (best) and *_last.pth,
   monitor: ${stage.monitor}
   mode: max
   every_n_train_steps: 0      # > 0: also <stem>_step<N>.pth snapshots, to choose on the validation benchmark
+step_seed:                    # every training step's own draws depend on (seed, step): a resume continues the run
+  _target_: kornia_sobelnet.training.callbacks.StepSeed
+  seed: ${seed}

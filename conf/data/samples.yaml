@@ -4,12 +4,14 @@ _target_: kornia_sobelnet.data.datamodule.PairDataModule
 root: null                    # null = kornia_sobelnet/assets
 crop: [240, 320]
 min_size: 0
-val_fraction: 0.2
+val_fraction: 0.2             # held out by a hash of each path / video sequence (data/split.py)
 val_pairs: 8
 train_length: 32              # pairs per epoch (photos are repeated)
 batch_size: 4
 num_workers: 0
-seed: ${seed}
+seed: ${seed}                  # validation pairs and the training stream (the split never depends on it)
+held_out: null                # a held_out.txt (bench make-val writes one): training refuses files listed there
+output_dir: ${paths.output_dir}   # train_files.txt: the files this run trains on
 transform:
   perspective: 0.15           # corners move up to +-15% of width/height
   rotation: 90.0              # degrees, [-90, 90]

@@ -4,3 +4,4 @@ defaults:
   - _self_
 strategy: ddp
 devices: 2
+use_distributed_sampler: false   # EpochSampler shards by rank itself (resumable)

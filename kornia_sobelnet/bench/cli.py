@@ -42,7 +42,8 @@ def _build(names: list[str], args) -> tuple[list, dict[str, str]]:
         try:
             extractors.append(build_extractor(n, args.max_keypoints, nms_size=args.nms_size, weights=args.weights,
                                               precision=getattr(args, "precision", "fp32"),
-                                              image_scales=getattr(args, "image_scales", None)))
+                                              image_scales=getattr(args, "image_scales", None),
+                                              score_ratio=getattr(args, "score_ratio", None)))
         except PeerUnavailable as e:
             skipped[n] = str(e)
     if not extractors:
@@ -54,14 +55,31 @@ def _report_skipped(skipped: dict[str, str]) -> str:
     return "\n".join(f"skipped {k}: {v}" for k, v in skipped.items())
 
 
+def run_meta(args, methods=()) -> dict:
+    """What a result file needs to be read without its log: the command, when, torch, threads, the CPU's native
+    bf16 and, for our methods, the DesNet precision that ran (``auto`` resolved)."""
+    from ..feature import native_cpu_bf16, resolve_precision
+    from .extractors import SOBELNET_METHODS
+
+    amp = getattr(args, "precision", "fp32")
+    cpu = torch.device("cpu")
+    precision = {m: amp if amp != "fp32" else resolve_precision(SOBELNET_METHODS.get(m, (None, "auto"))[1], cpu)
+                 for m in methods if m.startswith("sobelnet")}
+    return {"command": getattr(args, "command", None), "date": time.strftime("%Y-%m-%d"),
+            "torch": torch.__version__, "threads": getattr(args, "threads", torch.get_num_threads()),
+            "cpu": platform.processor() or platform.machine(), "cpu_native_bf16": native_cpu_bf16(),
+            "desnet_precision": precision}
+
+
 def _finish(args, name: str, payload: dict, skipped: dict[str, str]) -> Path:
-    """Print the skipped peers and write ``<out>/<name>.json`` (summary, per-pair numbers, skipped)."""
+    """Print the skipped peers and write ``<out>/<name>.json`` (meta, summary, per-pair numbers, skipped)."""
     if skipped:
         print(_report_skipped(skipped))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{name}.json"
-    path.write_text(json.dumps({**payload, "skipped": skipped}, indent=1))
+    path.write_text(json.dumps({"meta": run_meta(args, _methods(getattr(args, "methods", ""))), **payload,
+                                "skipped": skipped}, indent=1))
     return path
 
 
@@ -86,10 +104,10 @@ def cmd_homography(args) -> None:
     rows = []
     for m, by_split in summary.items():
         for split, s in by_split.items():
-            rows.append([m, split, s["pairs"], s["rep"], s["ms"], s["mma1"], s["mma3"], s["mma5"], s["h1"], s["h3"],
-                         s["h5"], s["kpts"], s["time_ms"]])
-    print(markdown_table(["method", "split", "pairs", "%Rep@3", "%M.S@5", "%MMA@1", "%MMA@3", "%MMA@5", "H@1", "H@3",
-                          "H@5", "kpts", "ms/img"], rows))
+            rows.append([m, split, s["pairs"], s["rep"], s["loc1"], s["ms"], s["mma1"], s["mma3"], s["mma5"], s["h1"],
+                         s["h3"], s["h5"], s["kpts"], s["time_ms"]])
+    print(markdown_table(["method", "split", "pairs", "%Rep@3", "%Loc@1", "%M.S@5", "%MMA@1", "%MMA@3", "%MMA@5",
+                          "H@1", "H@3", "H@5", "kpts", "ms/img"], rows))
     written = [_finish(args, "homography", {"summary": summary, "pairs": to_json(results)}, skipped)]
     out = Path(args.out)
     written += plot_mma(summary, out / "homography_mma.png")
@@ -258,8 +276,30 @@ def cmd_make_val(args) -> None:
     kinds = [s["name"][0] for s in m["sequences"]]
     print(f"wrote {len(kinds)} sequences ({kinds.count('v')} viewpoint, {kinds.count('i')} illumination, "
           f"{5 * len(kinds)} pairs) to {args.out} from {len(kinds)} of the {m['held_out']} held-out photos of "
-          f"{args.root} (val_fraction {args.val_fraction}, seed {args.seed}); "
-          f"run: kornia-sobelnet bench homography {args.out}")
+          f"{args.root} (val_fraction {args.val_fraction}; drawn with seed {args.seed}), the held-out list to "
+          f"{args.out}/held_out.txt; run: kornia-sobelnet bench homography {args.out}")
+
+
+def cmd_report(args) -> int:
+    from .report import REPORT_FILES, import_result, update_files
+
+    root = Path(args.root)
+    missing = [f for f in REPORT_FILES if not (root / f).is_file()]
+    if missing:
+        raise FileNotFoundError(f"--root {root} is not the project's folder: {', '.join(missing)} missing")
+    if args.import_json:
+        if not args.name:
+            raise ValueError("--import needs --name (the docs/results/NAME.json to write)")
+        print(f"wrote {import_result(args.import_json, args.name, root)}")
+    changed = update_files(root, check=args.check)
+    if args.check:
+        if changed:
+            print("out of date (run kornia-sobelnet bench report): " + ", ".join(changed))
+            return 1
+        print("every report block matches docs/results/*.json")
+        return 0
+    print("regenerated " + (", ".join(changed) if changed else "nothing (all blocks up to date)"))
+    return 0
 
 
 def cmd_plot_log(args) -> None:
@@ -285,6 +325,8 @@ def add_bench_parser(sub) -> None:
                        help=f"comma-separated, from: {', '.join(METHODS)}")
         p.add_argument("--max-keypoints", type=kp_type, default=max_kp, help=kp_help)
         p.add_argument("--nms-size", type=int, default=nms, help="SobelNet NMS window")
+        p.add_argument("--score-ratio", type=float, default=None,
+                       help="SobelNet's relative score threshold (default: the detector's, 0.001)")
         p.add_argument("--weights", default=None, help="SobelNet/DesNet weights folder (default: packaged)")
         p.add_argument("--image-scales", type=image_scales_arg, default=None, metavar="S[,S...]",
                        help="our methods detect and describe on the image resized by each scale (default: 1)")
@@ -321,12 +363,21 @@ def add_bench_parser(sub) -> None:
     p.add_argument("--out", required=True, help="output folder (HPatches layout + manifest.json)")
     p.add_argument("--sequences", type=int, default=40, help="one per held-out photo, half viewpoint, half illum.")
     p.add_argument("--val-fraction", type=float, default=0.05, help="as the training's data.val_fraction")
-    p.add_argument("--seed", type=int, default=0, help="as the training's seed (split and drawn changes)")
+    p.add_argument("--seed", type=int, default=0, help="seeds the drawn changes (the split has no seed)")
     p.add_argument("--exclude-dirs", default="", help="comma-separated top-level folders of ROOT never used")
     p.add_argument("--longest", type=int, default=800, help="photos resized to this longest side")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_make_val)
+
+    p = bench.add_parser("report", help="regenerate the results tables of README.md / docs/results.md from "
+                                        "docs/results/*.json")
+    p.add_argument("--root", default=".", help="the project folder (default: the current one)")
+    p.add_argument("--import", dest="import_json", default=None, metavar="JSON",
+                   help="first copy a benchmark's JSON (meta + summary) to docs/results/NAME.json")
+    p.add_argument("--name", default=None, help="with --import: the results file's name")
+    p.add_argument("--check", action="store_true", help="change nothing; exit 1 if a table differs from its JSON")
+    p.set_defaults(func=cmd_report)
 
     p = bench.add_parser("multiview", help="scenes with cameras.json: pose AUC, F recall, inliers")
     p.add_argument("root")

@@ -192,7 +192,7 @@ def _sobelnet(config: str | None, desnet_precision: str = "auto", untrained: str
     whatever ``--image-scales`` says."""
 
     def build(n: int, nms_size: int = 15, weights: str | None = None, precision: str = "fp32",
-              image_scales: tuple[float, ...] | None = None, **_) -> Callable:
+              image_scales: tuple[float, ...] | None = None, score_ratio: float | None = None, **_) -> Callable:
         import contextlib
 
         from ..factory import build_feature
@@ -206,11 +206,12 @@ def _sobelnet(config: str | None, desnet_precision: str = "auto", untrained: str
             torch.manual_seed(int(seed))
             feat = SobelNetDesNet(pretrained=False, num_features=n, nms_size=nms_size, config=config or DEFAULT_CONFIG,
                                   desnet_precision=desnet_precision, threads=threads,
-                                  **({} if image_scales is None else {"image_scales": tuple(image_scales)})).eval()
+                                  **({} if image_scales is None else {"image_scales": tuple(image_scales)}),
+                                  **({} if score_ratio is None else {"score_ratio": score_ratio})).eval()
         else:
             feat = build_feature(weights, n, nms_size, "cpu", say=lambda *_: None, config=config,
                                  desnet_precision=desnet_precision, untrained=None if seed is None else int(seed),
-                                 threads=threads, image_scales=image_scales)
+                                 threads=threads, image_scales=image_scales, score_ratio=score_ratio)
         amp = AUTOCAST_DTYPES[precision]
 
         def fn(image):
@@ -244,8 +245,38 @@ SOBELNET_METHODS: dict[str, tuple] = {
 }
 
 
+def _threads(builder: Callable[..., Callable], policy: str) -> Callable[..., Callable]:
+    """Control rows of the busy-core speed claim: the same method with torch pinned to one intra-op thread per call
+    (``policy="one"``) or under the thread policy of our default (``"auto"``: :class:`~kornia_sobelnet.perf.
+    ThreadPolicy`, one per method). Only the whole extraction is timed for them (no network-only columns)."""
+
+    def build(n: int, **kwargs) -> Callable:
+        from ..perf import ThreadPolicy
+
+        fn = builder(n, **kwargs)
+        chooser = ThreadPolicy() if policy == "auto" else None
+
+        def wrapped(image):
+            if chooser is not None:
+                with chooser(image.shape[0] * image.shape[1]):
+                    return fn(image)
+            before = torch.get_num_threads()
+            torch.set_num_threads(1)
+            try:
+                return fn(image)
+            finally:
+                torch.set_num_threads(before)
+
+        return wrapped
+
+    return build
+
+
 METHODS: dict[str, Callable[..., Callable]] = {
     **{name: _sobelnet(*spec) for name, spec in SOBELNET_METHODS.items()},
+    "sobelnet-one-thread": _threads(_sobelnet(None, "auto", None, None), "one"),  # threads=None, torch at 1 thread
+    "xfeat-one-thread": _threads(_xfeat, "one"),
+    "xfeat-thread-policy": _threads(_xfeat, "auto"),  # XFeat under the default's thread policy
     "sift": _opencv("SIFT_create", binary=False),
     "orb": _opencv("ORB_create", binary=True),
     "kornia_sift": _kornia_sift,

@@ -1,7 +1,8 @@
 r"""The paper's Table I protocol on any folder in HPatches layout (``1.png`` + ``k.png`` + ``H_1_k``).
 
 Per pair, with both keypoint sets restricted to the shared view (each set's points that land inside the other
-image): %Rep (3 px, mutual nearest keypoints, / min count), %M.S (mutual-NN descriptor matches correct at 5 px,
+image): %Rep (3 px, mutual nearest keypoints, / min count), %Loc@1 (of those repeated keypoints, the share within
+1 px: :func:`~kornia_sobelnet.metrics.localisation`), %M.S (mutual-NN descriptor matches correct at 5 px,
 / min count), %MMA at 1..10 px (correct / all mutual-NN matches), the keypoint count in the shared view, and the
 homography accuracy: mean corner error of a RANSAC (3 px) fit on the matches, <= 1 / 3 / 5 px.
 Sequences are split by name (an ``hpatches_`` prefix is ignored): ``v_*`` viewpoint, ``i_*`` illumination,
@@ -18,7 +19,7 @@ import numpy as np
 import torch
 
 from ..io import read_image_u8
-from ..metrics import corner_error, match_errors, repeatability, shared_view
+from ..metrics import corner_error, localisation, match_errors, repeatability, shared_view
 from .extractors import Extractor, Features
 from .matching import find_homography, mutual_nn
 
@@ -73,12 +74,14 @@ class PairResult:
     matches: int = 0
     h_error: float = float("inf")
     time_s: float = 0.0
+    loc1: float = 0.0
 
 
 def evaluate_pair(f0, f1, h_01: torch.Tensor, size0, size1) -> dict:
     """Metrics of one pair from two Features (see the module docstring)."""
     m0, m1 = shared_view(f0.keypoints, f1.keypoints, h_01, size0, size1)
     rep, n = repeatability(f0.keypoints[m0], f1.keypoints[m1], h_01, size0, size1, 3.0)
+    loc1 = localisation(f0.keypoints[m0], f1.keypoints[m1], h_01, size0, size1)
     s0 = Features(f0.keypoints[m0], f0.descriptors[m0], f0.scores[m0])
     s1 = Features(f1.keypoints[m1], f1.descriptors[m1], f1.scores[m1])
     pairs = mutual_nn(s0, s1)
@@ -88,7 +91,8 @@ def evaluate_pair(f0, f1, h_01: torch.Tensor, size0, size1) -> dict:
     all_pairs = mutual_nn(f0, f1)
     h_est = find_homography(f0.keypoints[all_pairs[:, 0]], f1.keypoints[all_pairs[:, 1]])
     h_err = float(corner_error(torch.from_numpy(h_est), h_01.double(), *size0)) if h_est is not None else float("inf")
-    return {"rep": rep, "ms": ms, "mma": mma, "kpts": n, "matches": int(pairs.shape[0]), "h_error": h_err}
+    return {"rep": rep, "ms": ms, "mma": mma, "kpts": n, "matches": int(pairs.shape[0]), "h_error": h_err,
+            "loc1": loc1}
 
 
 def evaluate_homography(extractors: list[Extractor], pairs: list[HomographyPair], progress: bool = True
@@ -136,6 +140,7 @@ def summarize(results: list[PairResult]) -> dict[str, dict[str, dict[str, float]
             herr = np.array([r.h_error for r in sub])
             out[method][split] = {
                 "pairs": len(sub), "rep": 100 * np.mean([r.rep for r in sub]), "ms": 100 * np.mean([r.ms for r in sub]),
+                "loc1": 100 * float(np.mean([r.loc1 for r in sub])),
                 "mma1": 100 * mma[0], "mma3": 100 * mma[2], "mma5": 100 * mma[4],
                 "mma_curve": [100 * v for v in mma],
                 "kpts": float(np.mean([r.kpts for r in sub])),

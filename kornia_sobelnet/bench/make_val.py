@@ -1,9 +1,11 @@
 r"""The validation benchmark: HPatches-style sequences made with kornia from photos the training never sees.
 
 ``kornia-sobelnet bench make-val ROOT --out DIR`` takes the held-out split of the photo folder ``ROOT`` (the
-same :func:`~kornia_sobelnet.data.dataset.split_files` rule, fraction and seed as ``python train.py
-data=folder data.root=ROOT``, so a training run on ``ROOT`` with those settings never sees these photos) and
-writes, per photo, one sequence in the HPatches folder layout that ``bench homography`` reads:
+collection's own split, :func:`~kornia_sobelnet.data.split.split_files`: a hash of each photo's path or video
+sequence, the same for every seed, so ``python train.py data=folder data.root=ROOT`` with the same
+``data.val_fraction`` never sees these photos) and writes ``DIR/held_out.txt`` (every held-out file, relative to
+``ROOT``; ``data.held_out=DIR/held_out.txt`` makes a training run refuse any of them) and, per photo, one sequence
+in the HPatches folder layout that ``bench homography`` reads:
 
 * ``v_<folder>_<photo>`` (viewpoint, even-numbered photos): ``1.png`` is a window of the photo, ``k.png``
   (k = 2..6) another window of it seen through a homography with in-plane rotation up to
@@ -29,7 +31,8 @@ import torch
 import torch.nn.functional as F
 from kornia.geometry.transform import get_perspective_transform, warp_perspective
 
-from ..data.dataset import list_images, split_files
+from ..data.dataset import list_images
+from ..data.split import HELD_OUT_FILE, split_files, write_file_list
 from ..data.homographic import blur_and_noise
 from ..io import read_image, write_rgb
 
@@ -124,7 +127,8 @@ def make_validation_set(root: str | Path, out: str | Path, sequences: int = 40, 
         root: the training photo folder (searched recursively).
         out: output folder; must not exist or be empty unless ``overwrite``.
         sequences: how many sequences (half viewpoint, half illumination), one per held-out photo.
-        val_fraction, seed: the split of ``root`` (the training config's ``data.val_fraction`` / ``seed``).
+        val_fraction: the held-out share of ``root`` (the training config's ``data.val_fraction``).
+        seed: seeds the drawn homographies and illumination changes (not the split).
         exclude_dirs: top-level folders of ``root`` never used (e.g. ones that earlier weights trained on).
         longest: the photo is resized so that its longest side is this many pixels.
         window: the reference image is the central ``window`` share of the resized photo (each side).
@@ -135,7 +139,7 @@ def make_validation_set(root: str | Path, out: str | Path, sequences: int = 40, 
     root, out = Path(root), Path(out)
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise FileExistsError(f"{out} exists and is not empty: pass --overwrite to replace it")
-    _, held = split_files(list_images(root), val_fraction, seed)
+    _, held = split_files(list_images(root), root, val_fraction)
     skip = set(exclude_dirs)
     chosen = []
     for p in held:
@@ -151,8 +155,10 @@ def make_validation_set(root: str | Path, out: str | Path, sequences: int = 40, 
         raise ValueError(f"no held-out photo of {root} qualifies (val_fraction {val_fraction}, "
                          f"excluded {sorted(skip)}, min side {min_side})")
     out.mkdir(parents=True, exist_ok=True)
+    write_file_list(out / HELD_OUT_FILE, held, root,
+                    header=f"held-out photos of {root} at val_fraction {val_fraction} (kornia_sobelnet.data.split)")
     manifest = {"root": str(root), "val_fraction": val_fraction, "seed": seed, "exclude_dirs": sorted(skip),
-                "held_out": len(held), "longest": longest, "window": window, "sequences": []}
+                "split": "kornia_sobelnet.data.split (hash of path / video sequence)", "held_out": len(held), "longest": longest, "window": window, "sequences": []}
     for i, path in enumerate(tqdm(chosen, desc="make-val", unit="seq", disable=not progress)):
         g = torch.Generator().manual_seed(seed * 1_000_003 + i)
         src = _source(path, longest)

@@ -56,7 +56,7 @@ def plot_speed_accuracy(summary: dict, path: Path) -> list[Path]:
             ax.scatter(s["time_ms"], s["mma3"], s=60)
             ax.annotate(method, (s["time_ms"], s["mma3"]), textcoords="offset points", xytext=(5, 4), fontsize=8)
     ax.set_xscale("log")
-    ax.set_xlabel("extraction time per image [ms], this machine")
+    ax.set_xlabel("extraction time per image [ms]")
     ax.set_ylabel("MMA@3 [%] (all pairs)")
     ax.grid(alpha=0.3)
     fig.tight_layout()

@@ -12,8 +12,9 @@ from torch.utils.data import Dataset
 
 from ..io import IMAGE_SUFFIXES, read_image
 from .homographic import PairConfig, make_pair
+from .stream import stream_seed
 
-__all__ = ["list_images", "sample_images_root", "split_files", "HomographicPairs"]
+__all__ = ["list_images", "sample_images_root", "HomographicPairs"]
 
 
 def sample_images_root() -> Path:
@@ -32,19 +33,6 @@ def list_images(root: str | Path) -> list[Path]:
     return files
 
 
-def split_files(files: list[Path], val_fraction: float, seed: int) -> tuple[list[Path], list[Path]]:
-    """(training files, held-out files): a seeded permutation, the first ``round(n * val_fraction)`` (at least one)
-    held out. The one split rule of the project: the training stages validate on the held-out files and
-    ``kornia-sobelnet bench make-val`` builds the validation benchmark from them, so training never sees it.
-    With a single file both lists hold it."""
-    perm = torch.randperm(len(files), generator=torch.Generator().manual_seed(seed)).tolist()
-    files = [files[i] for i in perm]
-    n_val = max(1, round(len(files) * val_fraction))
-    if len(files) <= n_val:
-        return files, files
-    return files[n_val:], files[:n_val]
-
-
 class HomographicPairs(Dataset):
     r"""Each item is a pair made by :func:`~kornia_sobelnet.data.homographic.make_pair` from one photo.
 
@@ -53,8 +41,10 @@ class HomographicPairs(Dataset):
         crop: (H, W) of the training crop; smaller photos are upscaled to cover it.
         min_size: photos whose shorter side is below this are skipped with a warning (paper: 480 on COCO).
         cfg: transformation ranges.
-        seed: None draws new transformations every epoch; an int makes item ``i`` always the same pair
-            (validation).
+        seed: an int makes item ``i`` always the same pair, drawn from a generator seeded by (seed, i); None draws
+            from the global generator. Indices past ``length`` are allowed (the training keys of
+            :class:`~kornia_sobelnet.data.stream.EpochSampler`, ``epoch * length + i``): index ``i`` uses file
+            ``(i % length) % len(files)`` and its own seed, so every epoch gets new pairs of the same files.
         length: items per epoch (default: one per file); with few files, repeat them.
     """
 
@@ -105,12 +95,12 @@ class HomographicPairs(Dataset):
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         g = torch.Generator()
         if self.seed is not None:
-            g.manual_seed(self.seed * 1_000_003 + index)
+            g.manual_seed(stream_seed(self.seed, index))
         else:
             g.manual_seed(int(torch.randint(0, 2**62, ())))
         n = len(self.files)
         for attempt in range(n):
-            i = (index + attempt) % n
+            i = (index % self.length + attempt) % n
             if i in self._bad:
                 continue
             rgb = self._load(i)

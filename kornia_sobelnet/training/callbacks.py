@@ -9,11 +9,29 @@ import threading
 from pathlib import Path
 
 import pytorch_lightning as pl
+import torch
 from pytorch_lightning.callbacks import ModelCheckpoint
 
+from ..data.stream import stream_seed
 from ..weights import save_weights
 
-__all__ = ["ExportWeights", "LastCheckpoint"]
+__all__ = ["ExportWeights", "LastCheckpoint", "StepSeed"]
+
+
+class StepSeed(pl.Callback):
+    r"""Seed torch's global generators before every training step from (``seed``, step, rank).
+
+    What a training step draws itself (DesNet's sampled positions, dropout) then depends on the step alone, so a run
+    resumed at step ``k`` draws what the uninterrupted run drew at step ``k`` (the data side is
+    :class:`~kornia_sobelnet.data.stream.EpochSampler`). The generators are the training process's own: the
+    Trainer seeds them anyway (``seed_everything``).
+    """
+
+    def __init__(self, seed: int) -> None:
+        self.seed = int(seed)
+
+    def on_train_batch_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule, batch, batch_idx: int) -> None:
+        torch.manual_seed(stream_seed(self.seed, "step", trainer.global_step, trainer.global_rank))
 
 
 class ExportWeights(pl.Callback):

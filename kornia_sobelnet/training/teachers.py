@@ -1,4 +1,4 @@
-r"""Frozen descriptor teachers for the optional distillation of DesNet (not in the paper; issue 15).
+r"""Frozen descriptor teachers for the optional distillation of DesNet (not in the paper).
 
 ``aliked-n16`` (kornia ``ALIKED``, 128-D, dense map at full resolution), ``disk`` (kornia ``DISK``, 128-D, full
 resolution) and ``xfeat`` (kornia ``XFeat``, 64-D, stride 8), with the weights of the peers' PyPI packages

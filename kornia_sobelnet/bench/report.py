@@ -1,0 +1,240 @@
+r"""``kornia-sobelnet bench report``: the results tables of README.md and docs/results.md, made from result JSON.
+
+The benchmarks write JSON (``bench homography|multiview|speed --out DIR``); ``bench report --import DIR/x.json
+--name NAME`` copies one into ``docs/results/NAME.json`` (its ``meta`` and summary, without the per-pair rows), and
+``bench report`` rewrites every block between ``<!-- report:TABLE -->`` and ``<!-- /report:TABLE -->`` in the
+Markdown files from those files, with the command that made each source under the table. ``--check`` changes
+nothing and fails, naming the block, when a file's table differs from what its JSON gives (a test runs it).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["TABLES", "import_result", "render", "update_files", "REPORT_FILES"]
+
+#: the Markdown files (relative to the repository root) whose report blocks are generated
+REPORT_FILES = ("README.md", "docs/results.md")
+
+
+@dataclass(frozen=True)
+class Row:
+    label: str
+    source: str  # docs/results/<source>.json; "{peers}" in a source name is "_peers" for a peer's row, else ""
+    method: str
+    split: str = "all"  # homography: v / i / all; multiview: scene name
+    peer: bool = False  # measured in the peers' run (their networks do not change with our weights)
+
+    def src(self, name: str) -> str:
+        return name.format(peers="_peers" if self.peer else "")
+
+
+@dataclass(frozen=True)
+class Col:
+    header: str
+    key: str  # summary key; "a/b" joins several with " / "
+    source: str | None = None  # another source than the row's (README's test columns)
+    split: str | None = None  # another split than the row's (viewpoint / illumination columns)
+
+
+@dataclass(frozen=True)
+class Table:
+    rows: tuple[Row, ...] | Callable[[Path], tuple[Row, ...]]  # or rows found under docs/results at render time
+    cols: tuple[Col, ...]
+    note: str = ""
+    precision_col: bool = True
+
+
+@dataclass
+class _Ctx:
+    root: Path
+    cache: dict = field(default_factory=dict)
+
+    def load(self, name: str) -> dict:
+        if name not in self.cache:
+            path = self.root / "docs" / "results" / f"{name}.json"
+            if not path.is_file():
+                raise FileNotFoundError(f"result file {path} is missing (bench report --import ... --name {name})")
+            self.cache[name] = json.loads(path.read_text())
+        return self.cache[name]
+
+
+def _value(data: dict, method: str, split: str, key: str) -> str:
+    if "summary" in data:  # homography / multiview
+        s = data["summary"].get(method, {}).get(split)
+        if s is None:
+            return "-"
+        v = s.get(key)
+    else:  # speed: rows of (method, part, size)
+        size, part, k = key.split(":")  # e.g. 640x480:extract:p90_ms
+        hits = [r for r in data["rows"] if r["method"] == method and r["part"] == part and r["size"] == size]
+        v = hits[0].get(k) if hits else None
+    if v is None:
+        return "-"
+    return f"{v:.2f}" if key.endswith("ratio_to_sift") else f"{v:.1f}"
+
+
+def _precision(data: dict, method: str) -> str:
+    p = data.get("meta", {}).get("desnet_precision", {}).get(method)
+    return p or "-"
+
+
+def render(table: Table, ctx: _Ctx) -> str:
+    header = ["method"] + [c.header for c in table.cols] + (["DesNet"] if table.precision_col else [])
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    sources = []
+    rows = table.rows(ctx.root) if callable(table.rows) else table.rows
+    for r in rows:
+        cells = [r.label]
+        for c in table.cols:
+            src = r.src(c.source or r.source)
+            data = ctx.load(src)
+            sources.append(src)
+            cells.append(" / ".join(_value(data, r.method, c.split or r.split, k) for k in c.key.split("/")))
+        if table.precision_col:
+            cells.append(_precision(ctx.load(r.src(r.source)), r.method))
+        lines.append("| " + " | ".join(cells) + " |")
+    out = "\n".join(lines) + "\n"
+    if table.note:
+        out += f"\n{table.note}\n"
+    out += "\n```bash\n"
+    for src in dict.fromkeys(sources):
+        meta = ctx.load(src).get("meta", {})
+        when = f"  # {meta.get('date', '?')}, torch {meta.get('torch', '?')}, {meta.get('threads', '?')} thread(s), " \
+               f"native bf16: {'yes' if meta.get('cpu_native_bf16') else 'no'} -> docs/results/{src}.json"
+        out += f"{meta.get('command') or '(command not recorded)'}\n{when}\n"
+    return out + "```\n"
+
+
+def _blocks(text: str) -> list[tuple[str, int, int]]:
+    return [(m.group(1), m.end(), text.index(f"<!-- /report:{m.group(1)} -->", m.end()))
+            for m in re.finditer(r"<!-- report:([\w-]+) -->\n", text)]
+
+
+def update_files(root: str | Path, check: bool = False) -> list[str]:
+    """Regenerate the report blocks of :data:`REPORT_FILES` under ``root``; return the blocks that changed (with
+    ``check``: that would change; nothing is written)."""
+    root = Path(root)
+    ctx = _Ctx(root)
+    changed = []
+    for rel in REPORT_FILES:
+        path = root / rel
+        text = path.read_text()
+        new = text
+        for name, start, end in reversed(_blocks(text)):
+            if name not in TABLES:
+                raise ValueError(f"{rel}: unknown report block {name!r}; known: {', '.join(TABLES)}")
+            body = render(TABLES[name], ctx)
+            if new[start:end] != body:
+                changed.append(f"{rel}:{name}")
+                new = new[:start] + body + new[end:]
+        if new != text and not check:
+            path.write_text(new)
+    return changed
+
+
+def import_result(src: str | Path, name: str, root: str | Path) -> Path:
+    """``docs/results/<name>.json`` from a benchmark's JSON: its meta and summary (per-pair rows dropped)."""
+    data = json.loads(Path(src).read_text())
+    keep = {k: v for k, v in data.items() if k != "pairs"}
+    if "summary" in keep:
+        for by_split in keep["summary"].values():
+            for s in by_split.values():
+                s.pop("mma_curve", None)
+    out = Path(root) / "docs" / "results" / f"{name}.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(keep, indent=1, sort_keys=True) + "\n")
+    return out
+
+
+# --------------------------------------------------------------------------------------------------- the tables
+_H = (Col("%Rep@3", "rep"), Col("%M.S@5", "ms"), Col("%MMA@1 / @3 / @5", "mma1/mma3/mma5"),
+      Col("H@1 / @3 / @5", "h1/h3/h5"), Col("kpts", "kpts"))
+_VAL_SPLITS = (Col("viewpoint MMA@1 / @3", "mma1/mma3"), Col("illumination MMA@1 / @3", "mma1/mma3"))
+
+
+#: our rows whose networks are the shipped `fast` ones (re-measured with every new weight file); every other row
+#: (the `paper` configuration, the untrained baseline, the peers) comes from the peers' run of the same benchmark
+_OURS = ("sobelnet", "sobelnet-fast-bf16", "sobelnet-ms")
+
+
+def _rows(source: str, pairs: tuple[tuple[str, str], ...]) -> tuple[Row, ...]:
+    return tuple(Row(label, source, m, peer=m not in _OURS) for label, m in pairs)
+
+
+_OURS_AND_PEERS = (
+    ("**default** (`fast`, shipped)", "sobelnet"),
+    ("default, DesNet in bf16", "sobelnet-fast-bf16"),
+    ("`paper` configuration", "sobelnet-paper"),
+    ("untrained (both networks random, seed 0)", "sobelnet-random"),
+    ("OpenCV RootSIFT", "sift"),
+    ("OpenCV ORB", "orb"),
+    ("XFeat", "xfeat"),
+    ("ALIKED-t16", "aliked-t16"),
+)
+_HOMOGRAPHY = (Col("%Rep@3", "rep"), Col("%M.S@5", "ms"), Col("%MMA@1 / @3 / @5", "mma1/mma3/mma5"),
+               Col("H@1 / @3 / @5", "h1/h3/h5"), Col("viewpoint MMA@1 / @3", "mma1/mma3", split="v"),
+               Col("illumination MMA@1 / @3", "mma1/mma3", split="i"), Col("kpts", "kpts"))
+_SELECTION = (Col("%M.S@5", "ms"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@1 / @3", "h1/h3"),
+              Col("viewpoint MMA@3", "mma3", split="v"), Col("illumination MMA@3", "mma3", split="i"))
+
+
+
+def _snapshots(root: Path) -> tuple[Row, ...]:
+    """The shipped run's snapshots (``docs/results/val_snap_<step>.json``) between its start and the 0.1.x file."""
+    steps = sorted(int(p.stem.rsplit("_", 1)[1]) for p in (root / "docs" / "results").glob("val_snap_*.json"))
+    shipped = json.loads((root / "docs" / "results" / "shipped.json").read_text())["desnet_fast_step"] \
+        if (root / "docs" / "results" / "shipped.json").is_file() else None
+    return (Row("warm start: the first release's `desnet_fast.pth` (2750 steps)", "val_start", "sobelnet"),
+            *(Row(f"**step {n} (shipped)**" if n == shipped else f"step {n}", f"val_snap_{n}", "sobelnet")
+              for n in steps),
+            Row("0.1.x `desnet_fast.pth` (trained on these photos: reference only)", "val_prev", "sobelnet"))
+
+
+_CHECK_COLS = (Col("%Rep@3", "rep"), Col("%Loc@1", "loc1"), Col("%M.S@5", "ms"), Col("%MMA@1 / @3", "mma1/mma3"),
+               Col("H@1 / @3", "h1/h3"), Col("kpts", "kpts"))
+_MULTIVIEW = (Col("AUC@5 / @10 / @20", "auc5/auc10/auc20"), Col("%F-recall", "f_recall"),
+              Col("fountain AUC@5", "auc5", split="fountain-P11"), Col("Herz-Jesus AUC@5", "auc5", split="Herz-Jesus-P8"),
+              Col("%Inlier", "inlier"), Col("kpts", "kpts"))
+_SPEED = (Col("640x480 p50 / p90 ms", "640x480:extract:ms_per_image/640x480:extract:p90_ms"),
+          Col("x SIFT (p50)", "640x480:extract:ratio_to_sift"),
+          Col("SobelNet / DesNet ms", "640x480:SobelNet:ms_per_image/640x480:DesNet:ms_per_image"),
+          Col("1280x960 p50 / p90 ms", "1280x960:extract:ms_per_image/1280x960:extract:p90_ms"))
+_SPEED_ROWS = (("**default** (`fast`, thread policy)", "sobelnet"), ("`paper` configuration", "sobelnet-paper"),
+               ("OpenCV RootSIFT", "sift"), ("OpenCV ORB", "orb"), ("XFeat", "xfeat"))
+_CONTROL_ROWS = (("default, torch's fixed threads", "sobelnet-fixed-threads"),
+                 ("default, one thread", "sobelnet-one-thread"), ("XFeat, one thread", "xfeat-one-thread"),
+                 ("XFeat under the default's thread policy", "xfeat-thread-policy"))
+
+TABLES: dict[str, Table] = {
+    "readme": Table(
+        _rows("val_homography{peers}", _OURS_AND_PEERS[:7]),
+        (Col("validation %MMA@1 / @3 / H@3", "mma1/mma3/h3"),
+         Col("test %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="test_homography{peers}"),
+         Col("test %Rep@3", "rep", source="test_homography{peers}"),
+         Col("640x480 ms p50 / p90 idle", "640x480:extract:ms_per_image/640x480:extract:p90_ms", source="speed"),
+         Col("x SIFT", "640x480:extract:ratio_to_sift", source="speed"),
+         Col("p90 ms, one busy core", "640x480:extract:p90_ms", source="speed_load1")),
+        note="Validation: `bench make-val` (200 pairs from 40 held-out photos). Test: `../shared/data/homography` "
+             "(22 real pairs). 2048 keypoints, NMS 5 (ours), mutual-NN matching, RANSAC 3 px. Speed: the same 8-bit "
+             "640x480 image through each method's public path, 2 threads on a 2-core CPU; \"-\": not measured "
+             "(the bf16 and untrained rows have the default's networks)."),
+    "validation": Table(_rows("val_homography{peers}", _OURS_AND_PEERS + (
+        ("default + a coarser scale, `image_scales=(1.0, 0.7071)`", "sobelnet-ms"),)), _HOMOGRAPHY),
+    "selection": Table(_snapshots, _SELECTION),
+    "checks": Table((Row("NMS 3", "val_nms3", "sobelnet"), Row("**NMS 5, score_ratio 0.001 (default)**",
+                                                                 "val_homography", "sobelnet"),
+                     Row("NMS 9", "val_nms9", "sobelnet"), Row("NMS 15", "val_nms15", "sobelnet"),
+                     Row("score_ratio 0.0001", "val_sr0.0001", "sobelnet"),
+                     Row("score_ratio 0.01", "val_sr0.01", "sobelnet")), _CHECK_COLS),
+    "test": Table(_rows("test_homography{peers}", _OURS_AND_PEERS), _HOMOGRAPHY),
+    "test_paper": Table(_rows("test_paper{peers}", _OURS_AND_PEERS), _CHECK_COLS),
+    "multiview": Table(_rows("multiview{peers}", _OURS_AND_PEERS), _MULTIVIEW),
+    "speed": Table(_rows("speed", _SPEED_ROWS), _SPEED, precision_col=True),
+    "speed_load": Table(_rows("speed_load1", _SPEED_ROWS + _CONTROL_ROWS), _SPEED, precision_col=True,
+                        note="One busy background process (`--load 1`)."),
+}
