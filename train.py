@@ -4,6 +4,7 @@ Only composes the Hydra config and instantiates what it names; see conf/ and doc
 """
 
 import sys
+import warnings
 
 try:
     import hydra
@@ -37,6 +38,9 @@ def _bad_input(e: BaseException) -> None:
 
 
 def run(cfg: DictConfig) -> None:
+    # the data module's EpochSampler carries the position in the epoch (saved with the checkpoint), so Lightning's
+    # warning that a mid-epoch resume of a plain DataLoader replays data does not apply to our loaders
+    warnings.filterwarnings("ignore", message="You're resuming from a checkpoint that ended before the epoch ended")
     pl.seed_everything(cfg.seed, workers=True)
     datamodule = instantiate(cfg.data)
     model = instantiate(cfg.model)

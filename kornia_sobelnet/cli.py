@@ -37,7 +37,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--nms-size", type=int, default=5, help="NMS window in pixels, odd (paper: 15 HPatches, 3 ETH)")
     p.add_argument("--image-scales", type=image_scales_arg, default=None, metavar="S[,S...]",
                    help="detect and describe on the image resized by each scale, e.g. 1,0.7071 (wide baselines, "
-                        "~1.6x the time: docs/results.md); default: 1 (the image as it is)")
+                        "slower: docs/results.md); default: 1 (the image as it is)")
 
 
 #: where ``demo`` and ``plot-log`` write by default (ignored by git)

@@ -84,7 +84,7 @@ def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int, scale: tor
     ``quadratic`` (default): one Newton step of the 2-D Taylor expansion over the 3x3 neighbourhood,
     ``-H^{-1} g`` with central differences (the refinement of SIFT, Lowe 2004, Sec. 4), falling back to no shift
     where the Hessian is not negative definite. ``parabola``: a 1-D parabola per axis (ignores the cross term).
-    Chosen on the validation benchmark (docs/results.md: localisation)."""
+    Chosen on the 0.1.x validation benchmark (+0.9 MMA@1 over ``parabola``; CHANGELOG.md)."""
     at = _gather(score, idx, w, scale)
     c = at(0, 0)
     lx, hx, ly, hy = at(0, -1), at(0, 1), at(-1, 0), at(1, 0)
@@ -141,7 +141,8 @@ def edge_like(score: torch.Tensor, idx: torch.Tensor, ratio: float) -> torch.Ten
     a corner: the principal-curvature test of SIFT (Lowe 2004, Sec. 4.1) on the score map's 2x2 Hessian
     :math:`H` (central differences), edge-like where :math:`\det H \le 0` or
     :math:`\operatorname{tr}(H)^2 / \det H \ge (r + 1)^2 / r`. Along an edge a peak can slide, so its position
-    repeats only to a few pixels; rejecting such peaks is a localisation choice (docs/results.md)."""
+    repeats only to a few pixels; rejecting such peaks is a localisation choice (off by default: it lowered MMA@3 on
+    the 0.1.x validation benchmark)."""
     at = _gather(score, idx, score.shape[-1], score.new_ones(score.shape[0]))
     c = at(0, 0)
     dxx = at(0, 1) + at(0, -1) - 2 * c

@@ -44,9 +44,8 @@ DEFAULT_CONFIG: str = "fast"
 
 
 #: ``image_scales`` of :class:`SobelNetDesNet` when none is given, per config: the image at its own size for both.
-#: ``(1.0, 0.7071)`` adds a coarser scale for wide baselines (zoom, strong viewpoint change): +8 MMA@1, +8 MMA@3,
-#: +4.5 H@3 on the validation benchmark's whole set, at 1.6x the time (0.74-0.78x SIFT); the sets that fit the real-time
-#: budget, e.g. ``(0.7071, 0.5)``, lose localisation on small baselines (docs/results.md, "Multi-scale extraction").
+#: ``(1.0, 0.7071)`` adds a coarser scale for wide baselines (zoom, strong viewpoint change), at a higher cost; the
+#: validation and speed tables of docs/results.md have it beside the default.
 CONFIG_IMAGE_SCALES: dict[str, tuple[float, ...]] = {"fast": (1.0,), "paper": (1.0,)}
 
 #: The wide-baseline multi-scale setting measured in docs/results.md (``SobelNetDesNet(image_scales=WIDE_BASELINE)``).

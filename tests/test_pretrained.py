@@ -88,3 +88,31 @@ def test_speed_optimisations_keep_the_output(tile_pixels):
     torch.testing.assert_close(out["keypoints"], torch.from_numpy(ref["keypoints"]), atol=1e-3, rtol=0)
     torch.testing.assert_close(out["scores"], torch.from_numpy(ref["scores"]), atol=1e-5, rtol=0)
     torch.testing.assert_close(out["descriptors"], torch.from_numpy(ref["descriptors"]).float(), atol=2e-3, rtol=0)
+
+
+RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
+SHARED_TRAIN = Path(__file__).resolve().parents[2] / "shared" / "data" / "train"
+
+
+def test_shipped_fast_desnet_is_the_recorded_snapshot():
+    """docs/results/shipped.json names the snapshot that ships; the packaged file is that step of that run."""
+    import json
+
+    from kornia_sobelnet.weights import load_weights
+
+    shipped = json.loads((RESULTS / "shipped.json").read_text())
+    data = load_weights("desnet_fast")
+    assert data["step"] == shipped["desnet_fast_step"]
+    assert (RESULTS / f"val_snap_{shipped['desnet_fast_step']}.json").is_file()  # it was measured on validation
+
+
+@pytest.mark.skipif(not SHARED_TRAIN.is_dir(), reason="../shared/data/train is not here")
+def test_shipped_fast_desnet_never_trained_on_a_validation_photo():
+    """The run's own train_files.txt (committed) against the collection's held-out split and the validation
+    sources: disjoint."""
+    from kornia_sobelnet.data.dataset import list_images
+    from kornia_sobelnet.data.split import read_file_list, split_files
+
+    trained = set(read_file_list(RESULTS / "desnet_fast_train_files.txt", SHARED_TRAIN))
+    train, held = split_files(list_images(SHARED_TRAIN), SHARED_TRAIN, 0.05)
+    assert trained == set(train) and not trained & set(held)

@@ -290,7 +290,9 @@ def cmd_report(args) -> int:
     if args.import_json:
         if not args.name:
             raise ValueError("--import needs --name (the docs/results/NAME.json to write)")
-        print(f"wrote {import_result(args.import_json, args.name, root)}")
+        print(f"wrote {import_result(args.import_json, args.name, root)}; regenerate the tables with: "
+              "kornia-sobelnet bench report")
+        return 0
     changed = update_files(root, check=args.check)
     if args.check:
         if changed:
@@ -374,7 +376,7 @@ def add_bench_parser(sub) -> None:
                                         "docs/results/*.json")
     p.add_argument("--root", default=".", help="the project folder (default: the current one)")
     p.add_argument("--import", dest="import_json", default=None, metavar="JSON",
-                   help="first copy a benchmark's JSON (meta + summary) to docs/results/NAME.json")
+                   help="copy a benchmark's JSON (meta + summary) to docs/results/NAME.json (and nothing else)")
     p.add_argument("--name", default=None, help="with --import: the results file's name")
     p.add_argument("--check", action="store_true", help="change nothing; exit 1 if a table differs from its JSON")
     p.set_defaults(func=cmd_report)

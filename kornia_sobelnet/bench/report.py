@@ -75,7 +75,9 @@ def _value(data: dict, method: str, split: str, key: str) -> str:
         v = hits[0].get(k) if hits else None
     if v is None:
         return "-"
-    return f"{v:.2f}" if key.endswith("ratio_to_sift") else f"{v:.1f}"
+    if key.endswith("ratio_to_sift"):
+        return f"{v:.2f}"
+    return f"{v:.0f}" if key in ("kpts", "corrs") else f"{v:.1f}"
 
 
 def _precision(data: dict, method: str) -> str:
@@ -152,11 +154,6 @@ def import_result(src: str | Path, name: str, root: str | Path) -> Path:
 
 
 # --------------------------------------------------------------------------------------------------- the tables
-_H = (Col("%Rep@3", "rep"), Col("%M.S@5", "ms"), Col("%MMA@1 / @3 / @5", "mma1/mma3/mma5"),
-      Col("H@1 / @3 / @5", "h1/h3/h5"), Col("kpts", "kpts"))
-_VAL_SPLITS = (Col("viewpoint MMA@1 / @3", "mma1/mma3"), Col("illumination MMA@1 / @3", "mma1/mma3"))
-
-
 #: our rows whose networks are the shipped `fast` ones (re-measured with every new weight file); every other row
 #: (the `paper` configuration, the untrained baseline, the peers) comes from the peers' run of the same benchmark
 _OURS = ("sobelnet", "sobelnet-fast-bf16", "sobelnet-ms")
@@ -176,7 +173,7 @@ _OURS_AND_PEERS = (
     ("XFeat", "xfeat"),
     ("ALIKED-t16", "aliked-t16"),
 )
-_HOMOGRAPHY = (Col("%Rep@3", "rep"), Col("%M.S@5", "ms"), Col("%MMA@1 / @3 / @5", "mma1/mma3/mma5"),
+_HOMOGRAPHY = (Col("%Rep@3", "rep"), Col("%Loc@1", "loc1"), Col("%M.S@5", "ms"), Col("%MMA@1 / @3 / @5", "mma1/mma3/mma5"),
                Col("H@1 / @3 / @5", "h1/h3/h5"), Col("viewpoint MMA@1 / @3", "mma1/mma3", split="v"),
                Col("illumination MMA@1 / @3", "mma1/mma3", split="i"), Col("kpts", "kpts"))
 _SELECTION = (Col("%M.S@5", "ms"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@1 / @3", "h1/h3"),
@@ -205,6 +202,7 @@ _SPEED = (Col("640x480 p50 / p90 ms", "640x480:extract:ms_per_image/640x480:extr
           Col("SobelNet / DesNet ms", "640x480:SobelNet:ms_per_image/640x480:DesNet:ms_per_image"),
           Col("1280x960 p50 / p90 ms", "1280x960:extract:ms_per_image/1280x960:extract:p90_ms"))
 _SPEED_ROWS = (("**default** (`fast`, thread policy)", "sobelnet"), ("`paper` configuration", "sobelnet-paper"),
+               ("default + a coarser scale, `image_scales=(1.0, 0.7071)`", "sobelnet-ms"),
                ("OpenCV RootSIFT", "sift"), ("OpenCV ORB", "orb"), ("XFeat", "xfeat"))
 _CONTROL_ROWS = (("default, torch's fixed threads", "sobelnet-fixed-threads"),
                  ("default, one thread", "sobelnet-one-thread"), ("XFeat, one thread", "xfeat-one-thread"),

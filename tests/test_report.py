@@ -1,0 +1,82 @@
+"""README.md and docs/results.md tables are generated from docs/results/*.json (kornia-sobelnet bench report)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from kornia_sobelnet.bench.report import REPORT_FILES, TABLES, import_result, update_files
+from kornia_sobelnet.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_readme_and_results_match_their_json():
+    """Fails when a number in a generated table of README.md / docs/results.md differs from the committed JSON."""
+    assert update_files(REPO, check=True) == []
+    for rel in REPORT_FILES:
+        assert "<!-- report:" in (REPO / rel).read_text(), rel
+    assert "<!-- report:readme -->" in (REPO / "README.md").read_text()
+
+
+def _copy_project(tmp_path: Path) -> Path:
+    root = tmp_path / "proj"
+    for rel in REPORT_FILES:
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(REPO / rel, root / rel)
+    shutil.copytree(REPO / "docs" / "results", root / "docs" / "results")
+    return root
+
+
+def test_a_changed_number_is_caught_and_regenerated(tmp_path, capsys):
+    root = _copy_project(tmp_path)
+    src = root / "docs" / "results" / "val_homography.json"
+    data = json.loads(src.read_text())
+    data["summary"]["sobelnet"]["all"]["mma3"] += 10.0
+    src.write_text(json.dumps(data))
+    assert main(["bench", "report", "--root", str(root), "--check"]) == 1
+    assert "README.md:readme" in capsys.readouterr().out
+    before = (root / "README.md").read_text()
+    assert main(["bench", "report", "--root", str(root)]) == 0
+    after = (root / "README.md").read_text()
+    assert after != before and main(["bench", "report", "--root", str(root), "--check"]) == 0
+    # the text outside the generated blocks is untouched
+    head, tail = "<!-- report:readme -->", "<!-- /report:readme -->"
+    assert after.split(head)[0] == before.split(head)[0] and after.split(tail)[1] == before.split(tail)[1]
+
+
+def test_import_keeps_meta_and_summary_without_pairs(tmp_path):
+    bench = tmp_path / "homography.json"
+    bench.write_text(json.dumps({"meta": {"command": "kornia-sobelnet bench homography X"},
+                                 "summary": {"sift": {"all": {"mma3": 50.0, "mma_curve": [1, 2]}}},
+                                 "pairs": [{"method": "sift"}] * 3, "skipped": {}}))
+    out = import_result(bench, "x", tmp_path)
+    data = json.loads(out.read_text())
+    assert out == tmp_path / "docs" / "results" / "x.json"
+    assert "pairs" not in data and data["summary"]["sift"]["all"] == {"mma3": 50.0}
+    assert data["meta"]["command"].startswith("kornia-sobelnet bench homography")
+
+
+def test_every_table_names_existing_sources_and_commands():
+    from kornia_sobelnet.bench.report import _Ctx, render
+
+    ctx = _Ctx(REPO)
+    for name, table in TABLES.items():
+        text = render(table, ctx)
+        assert "kornia-sobelnet " in text and "(command not recorded)" not in text, name
+        rows = [ln for ln in text.splitlines() if ln.startswith("| ") and not ln.startswith("| method")]
+        expected = table.rows(REPO) if callable(table.rows) else table.rows
+        assert len(rows) == len(expected), name
+        for row in rows:  # every row holds numbers read from its JSON
+            assert any(c.strip()[:1].isdigit() for c in row.split("|")[2:]), (name, row)
+
+
+def test_unknown_block_is_an_error(tmp_path):
+    root = _copy_project(tmp_path)
+    readme = root / "README.md"
+    readme.write_text(readme.read_text() + "\n<!-- report:nope -->\n<!-- /report:nope -->\n")
+    with pytest.raises(ValueError, match="unknown report block 'nope'"):
+        update_files(root, check=True)
