@@ -107,10 +107,13 @@ def test_local_feature_path_equals_detect_and_describe_with_scales_in_the_lafs(f
     torch.testing.assert_close(descs, descs2)
     expected = torch.tensor([16.0 / 0.8, 16.0 / 0.5])[level]
     torch.testing.assert_close(get_laf_scale(lafs)[..., 0, 0][kp.mask], expected[kp.mask])
-    # a batch gives each image's own features (the batch path of describe_levels equals the one-image path)
+    # a batch gives each image's own features (the batch path of describe_levels equals the one-image path): the
+    # same keypoints, their sub-pixel positions equal up to float32 rounding (batched and single-image convolutions
+    # sum in different orders on some CPUs: 1e-4 px seen on one without AVX512-BF16)
     for b in range(2):
         kb, db = feat.detect_and_describe(img[b : b + 1])
-        torch.testing.assert_close(kb.xy, kp.xy[b : b + 1])
+        assert torch.equal(kb.mask, kp.mask[b : b + 1])
+        torch.testing.assert_close(kb.xy, kp.xy[b : b + 1], atol=1e-3, rtol=0)
         torch.testing.assert_close(db, descs2[b : b + 1], atol=1e-5, rtol=1e-4)
 
 
