@@ -16,12 +16,12 @@ collection root) list held-out photos; :func:`check_disjoint` is the refusal eve
 
 from __future__ import annotations
 
-import hashlib
 import re
 import warnings
 from pathlib import Path, PurePosixPath
 
 from ..errors import DataError
+from .stream import stream_seed
 
 __all__ = ["HELD_OUT_FILE", "SEQUENCE_MARKER", "VIDEO_FOLDERS", "group_key", "held_out_score", "split_files",
            "read_file_list", "write_file_list", "check_disjoint"]
@@ -49,8 +49,9 @@ def group_key(rel: PurePosixPath, marked: set[PurePosixPath] = frozenset()) -> s
 
 
 def held_out_score(key: str) -> float:
-    """A number in [0, 1) fixed by ``key`` alone (SHA-256): the group is held out when it is below the fraction."""
-    return int.from_bytes(hashlib.sha256(key.encode("utf-8")).digest()[:8], "big") / 2.0**64
+    """A number in [0, 1) fixed by ``key`` alone (SHA-256, :func:`~kornia_sobelnet.data.stream.stream_seed`): the
+    group is held out when it is below the fraction."""
+    return stream_seed(key) / 2.0**62
 
 
 def split_files(files: list[Path], root: str | Path, val_fraction: float) -> tuple[list[Path], list[Path]]:
