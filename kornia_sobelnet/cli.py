@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from .errors import require_extra
-from .factory import build_feature, image_scales_arg, sample_pair
+from .factory import build_feature, image_scales_arg, sample_pair, upright_arg
 from .feature import CONFIGS, DEFAULT_CONFIG
 
 __all__ = ["main", "BAD_INPUT", "check_output_file"]
@@ -35,6 +35,9 @@ def _add_common(p: argparse.ArgumentParser) -> None:
                         "native bf16 (AMX / AVX512-BF16), else fp32")
     p.add_argument("--max-keypoints", type=int, default=2048, help="keypoints per image (top-k)")
     p.add_argument("--nms-size", type=int, default=5, help="NMS window in pixels, odd (paper: 15 HPatches, 3 ETH)")
+    p.add_argument("--upright", type=upright_arg, default=True, metavar="true|false",
+                   help="false: the rotation variant for images turned by any angle (rotation-trained DesNet, "
+                        "orientations in the outputs); default: true")
     p.add_argument("--image-scales", type=image_scales_arg, default=None, metavar="S[,S...]",
                    help="detect and describe on the image resized by each scale, e.g. 1,0.7071 (wide baselines, "
                         "slower: docs/results.md); default: 1 (the image as it is)")
@@ -75,7 +78,8 @@ def cmd_match(args: argparse.Namespace, feat=None) -> dict:
         check_image_file(p)
     if feat is None:
         feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,
-                         desnet_precision=args.desnet_precision, image_scales=args.image_scales)
+                         desnet_precision=args.desnet_precision, image_scales=args.image_scales,
+                         upright=args.upright)
     rgb = [read_image(p) for p in (args.image0, args.image1)]
     t0 = time.perf_counter()
     f0, f1 = (feat.extract(im.permute(1, 2, 0).numpy()) for im in rgb)
@@ -117,7 +121,8 @@ def cmd_match(args: argparse.Namespace, feat=None) -> dict:
 def cmd_demo(args: argparse.Namespace) -> dict:
     check_output_file(args.out)
     feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,  # says
-                         desnet_precision=args.desnet_precision, image_scales=args.image_scales)  # which weights
+                         desnet_precision=args.desnet_precision, image_scales=args.image_scales,
+                         upright=args.upright)  # which weights
     im0, im1, h = sample_pair()
     print(f"demo: matching the shipped pair {im0.name} -> {im1.name} (HPatches v_graffiti, viewpoint change)")
     args.image0, args.image1, args.gt_homography = str(im0), str(im1), str(h)
@@ -188,7 +193,8 @@ def cmd_extract(args: argparse.Namespace) -> int:
     if not jobs:
         raise FileNotFoundError("no images found" + (f" ({', '.join(missing)} do not exist)" if missing else ""))
     feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,
-                         desnet_precision=args.desnet_precision, image_scales=args.image_scales)
+                         desnet_precision=args.desnet_precision, image_scales=args.image_scales,
+                         upright=args.upright)
     failures = [(m, "does not exist") for m in missing]
     index, h5_features = {}, {}
     for src, dst in tqdm(jobs, desc="extract", unit="img", disable=len(jobs) < 2):
@@ -199,8 +205,8 @@ def cmd_extract(args: argparse.Namespace) -> int:
                 raise
             failures.append((str(src), str(e)))
             continue
-        arrays = {"keypoints": f["keypoints"].cpu().numpy(), "scores": f["scores"].cpu().numpy(),
-                  "descriptors": f["descriptors"].cpu().numpy(), "image_size": f["image_size"].numpy()}
+        arrays = {k: f[k].cpu().numpy() for k in ("keypoints", "scores", "descriptors", "image_size", "orientations")
+                  if k in f}  # orientations: --upright false
         if args.format == "h5":  # hloc's layout; the image's name is its mirrored path with its own suffix
             name = dst.relative_to(out).with_suffix(src.suffix).as_posix()
             h5_features[name] = arrays
@@ -231,7 +237,8 @@ def cmd_export(args: argparse.Namespace) -> None:
     from .export import export_onnx
 
     feat = build_feature(args.weights, args.max_keypoints, args.nms_size, "cpu", config=args.config,
-                         desnet_precision=args.desnet_precision, image_scales=args.image_scales)
+                         desnet_precision=args.desnet_precision, image_scales=args.image_scales,
+                         upright=args.upright)
     for p in export_onnx(feat, args.out, args.opset):
         print(f"wrote {p}")
 

@@ -106,8 +106,10 @@ class DesNet(PretrainedMixin, nn.Module):
                 x = fused_conv(x, conv, relu=i + 1 < len(layers) and isinstance(layers[i + 1], nn.ReLU))
         return x
 
-    def describe(self, image: torch.Tensor, keypoints: torch.Tensor) -> torch.Tensor:
-        """Descriptors (B, N, D) at pixel ``keypoints`` (B, N, 2) of ``image`` (B, 1, H, W).
+    def describe(self, image: torch.Tensor, keypoints: torch.Tensor, sampler=sample_descriptors) -> torch.Tensor:
+        """Descriptors (B, N, D) at pixel ``keypoints`` (B, N, 2) of ``image`` (B, 1, H, W), sampled from the map
+        by ``sampler`` (:func:`~kornia_sobelnet.ops.sample_descriptors`, or ``sample_descriptor_rows`` for many
+        points).
 
         Images above ``tile_pixels`` pixels run in row strips (:meth:`_describe_in_strips`): the same descriptors
         without the whole dense map in memory (a 100 MP image needs a 1.6 GB first feature map otherwise)."""
@@ -115,15 +117,16 @@ class DesNet(PretrainedMixin, nn.Module):
         check_dtype(image, self)
         h, w = image.shape[-2:]
         if h * w <= int(self.conf["tile_pixels"]) or graph_capture():
-            return sample_descriptors(self.forward_unchecked(image), keypoints, self.stride)
-        return self._describe_in_strips(image, keypoints)
+            return sampler(self.forward_unchecked(image), keypoints, self.stride)
+        return self._describe_in_strips(image, keypoints, sampler)
 
     def strip_halo(self) -> int:
         """Map rows computed beyond a strip's own rows on each side: half the receptive field, plus one row for
         the bilinear sampling of a keypoint at the strip's edge."""
         return -(-(self.receptive_field() // 2) // self.stride) + 1
 
-    def _describe_in_strips(self, image: torch.Tensor, keypoints: torch.Tensor) -> torch.Tensor:
+    def _describe_in_strips(self, image: torch.Tensor, keypoints: torch.Tensor, sampler=sample_descriptors
+                            ) -> torch.Tensor:
         r"""Row strips whose first input row is a multiple of the stride (so every strip's map is a slice of the
         whole map) with :meth:`strip_halo` extra map rows on each side; each keypoint is sampled in the strip whose
         own rows hold its map row. Equal to the whole-image path (tested)."""
@@ -142,7 +145,7 @@ class DesNet(PretrainedMixin, nn.Module):
             m0, m1 = max(0, c0 - halo), min(hf, c1 + halo)
             strip = self.forward_unchecked(image[..., m0 * s : min(h, m1 * s), :])
             shifted = torch.stack([keypoints[..., 0], keypoints[..., 1] - m0 * s], dim=-1)
-            d = sample_descriptors(strip, shifted, s)
+            d = sampler(strip, shifted, s)
             out = torch.where(own[..., None], d.to(out.dtype), out)
         return out
 

@@ -15,6 +15,7 @@ from kornia.feature import laf_from_center_scale_ori
 from torch import nn
 
 from .ops import (
+    centroid_orientation,
     check_dtype,
     check_image,
     level_to_image_xy,
@@ -27,7 +28,8 @@ from .ops import (
 from .sobelnet import SobelNet
 
 __all__ = ["Keypoints", "detect_keypoints", "detect_with_conf", "edge_like", "normalize_scores", "SobelNetDetector",
-           "detector_default_conf", "image_levels", "merge_levels", "keypoints_at_levels", "check_image_scales"]
+           "detector_default_conf", "image_levels", "merge_levels", "keypoints_at_levels", "check_image_scales",
+           "check_upright", "keypoint_orientations", "keypoint_lafs"]
 
 detector_default_conf: dict[str, Any] = {
     "num_features": 2048,  # top-k slots per image (paper: 5k for HPatches / FM-Bench, 20k for ETH)
@@ -40,7 +42,17 @@ detector_default_conf: dict[str, Any] = {
     "image_scales": (1.0,),  # detect on the image resized by each of these (1.0: the image as it is); the keypoints
     # of all scales compete for the num_features slots by their normalised score (image_levels / merge_levels).
     # SobelNetDesNet's default depends on its config (feature.CONFIG_IMAGE_SCALES)
+    "upright": True,  # False: each LAF carries its keypoint's intensity-centroid orientation (ops.centroid_orientation,
+    # over the LAF's circle); True: orientation 0 (SobelNetDesNet(upright=False) also loads the rotation-trained DesNet)
 }
+
+
+def check_upright(upright: Any) -> bool:
+    """``upright`` if it is a bool; raises one clear error otherwise (``"false"`` is not ``False``)."""
+    if not isinstance(upright, bool):
+        raise ValueError(f"upright must be True (orientation 0, the upright DesNet) or False (orientation per keypoint, "
+                         f"the rotation-trained DesNet), got {upright!r}")
+    return upright
 
 
 class Keypoints(NamedTuple):
@@ -294,6 +306,27 @@ def keypoints_at_levels(levels: list[tuple[int, torch.Tensor]], image_size: tupl
     return merge_levels(found, sizes, image_size, k)
 
 
+def keypoint_orientations(image: torch.Tensor, kp: Keypoints, level: torch.Tensor | None, conf: dict[str, Any]
+                          ) -> torch.Tensor | None:
+    """(B, N) orientations in degrees of the slots of ``kp`` found on ``image`` (``level``: index into
+    ``conf["image_scales"]`` per slot, None for one scale), 0 in empty slots; None when ``conf["upright"]``. The
+    intensity centroid over each slot's LAF circle, radius ``laf_scale / image_scale``
+    (:func:`~kornia_sobelnet.ops.centroid_orientation`). Shared by :class:`SobelNetDetector` and the onnxruntime
+    path."""
+    if conf["upright"]:
+        return None
+    factor = None if level is None else kp.scores.new_tensor([1.0 / s for s in conf["image_scales"]])[level]
+    ori = centroid_orientation(image, kp.xy, conf["laf_scale"], factor)
+    return ori * kp.mask.to(ori.dtype)
+
+
+def keypoint_lafs(kp: Keypoints, scale: torch.Tensor, ori: torch.Tensor | None = None) -> torch.Tensor:
+    """(B, N, 2, 3) LAFs of the slots of ``kp``: scales (B, N), orientations (B, N) in degrees (None: 0), all-zero
+    for empty slots."""
+    lafs = laf_from_center_scale_ori(kp.xy, scale[..., None, None], None if ori is None else ori[..., None])
+    return lafs * kp.mask[..., None, None].to(lafs.dtype)
+
+
 class SobelNetDetector(nn.Module):
     r"""SobelNet + :func:`detect_keypoints` as a kornia detector: ``image -> (lafs, responses)``.
 
@@ -321,6 +354,7 @@ class SobelNetDetector(nn.Module):
             raise ValueError(f"unknown detector options {sorted(unknown)}; known: {sorted(detector_default_conf)}")
         self.conf = {**detector_default_conf, **conf}
         self.conf["image_scales"] = check_image_scales(self.conf["image_scales"])
+        check_upright(self.conf["upright"])
         self.sobelnet = sobelnet if sobelnet is not None else SobelNet()
 
     @property
@@ -376,8 +410,17 @@ class SobelNetDetector(nn.Module):
         per_level = kp.scores.new_tensor([self.conf["laf_scale"] / s for s in self.conf["image_scales"]])
         return per_level[level]
 
+    def orientations(self, image: torch.Tensor, kp: Keypoints, level: torch.Tensor | None) -> torch.Tensor | None:
+        """(B, N) orientation in degrees of each slot (kornia's LAF convention, 0 for empty slots): the intensity
+        centroid over the slot's LAF circle (:func:`~kornia_sobelnet.ops.centroid_orientation`); None when
+        ``upright``."""
+        return keypoint_orientations(image, kp, level, self.conf)
+
+    def lafs(self, image: torch.Tensor, kp: Keypoints, level: torch.Tensor | None) -> torch.Tensor:
+        """(B, N, 2, 3) LAFs of the slots: centre, ``laf_scales`` and (unless ``upright``) :meth:`orientations`;
+        all-zero for empty slots."""
+        return keypoint_lafs(kp, self.laf_scales(kp, level), self.orientations(image, kp, level))
+
     def forward(self, image: torch.Tensor, mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         kp, level = self.keypoints_with_levels(image, mask)
-        scale = self.laf_scales(kp, level)[..., None, None]
-        lafs = laf_from_center_scale_ori(kp.xy, scale) * kp.mask[..., None, None].to(kp.xy.dtype)
-        return lafs, kp.scores
+        return self.lafs(image, kp, level), kp.scores

@@ -21,11 +21,13 @@ from .detector import (
     detect_with_conf,
     detector_default_conf,
     image_levels,
+    keypoint_lafs,
+    keypoint_orientations,
     keypoints_at_levels,
 )
 from .errors import require_extra
-from .feature import SobelNetDesNet, describe_at_levels, single_image_features
-from .ops import ArrayLike, check_image, min_image_size, sample_descriptors, to_gray_tensor
+from .feature import SobelNetDesNet, describe_at_levels, describe_in_frames, single_image_features
+from .ops import ArrayLike, check_image, min_image_size, sample_descriptor_rows, sample_descriptors, to_gray_tensor
 
 __all__ = ["export_onnx", "OnnxSobelNetDesNet"]
 
@@ -72,7 +74,7 @@ class OnnxSobelNetDesNet:
     Args:
         folder: holds ``sobelnet.onnx`` and ``desnet.onnx`` (from ``kornia-sobelnet export onnx``).
         providers: onnxruntime execution providers (default CPU).
-        **conf: detector options (num_features, nms_size, score_ratio, border, subpixel, image_scales); the
+        **conf: detector options (num_features, nms_size, score_ratio, border, subpixel, image_scales, upright); the
             defaults are those the feature was exported with (``extraction.json``), else
             :data:`~kornia_sobelnet.detector.detector_default_conf`.
     """
@@ -96,25 +98,47 @@ class OnnxSobelNetDesNet:
         return torch.from_numpy(sess.run(None, {"image": image.numpy()})[0])
 
     def detect_and_describe(self, img: torch.Tensor):
+        kp, descs, _ = self._detect_describe(img)
+        return kp, descs
+
+    def _detect_describe(self, img: torch.Tensor):
         check_image(img)
         scales = self.conf["image_scales"]
-        if scales == (1.0,):
-            kp = detect_with_conf(self._run(self.sobelnet, img), self.conf)
-            return kp, sample_descriptors(self._run(self.desnet, img), kp.xy, self.stride) * kp.mask[..., None]
-        # the multi-scale path of SobelNetDesNet (image_levels / merge_levels), with the exported networks
         size = tuple(img.shape[-2:])
-        levels = [(i, im.contiguous()) for i, im in image_levels(img, scales)]
-        kp, level = keypoints_at_levels(levels, size, self._detect, self.conf["num_features"])
-        descs = describe_at_levels(levels, kp.xy, level, size, self._describe, self.dim)
-        return kp, descs * kp.mask[..., None]
+        if scales == (1.0,):
+            kp, level = detect_with_conf(self._run(self.sobelnet, img), self.conf), None
+            dmap = self._run(self.desnet, img)
+
+            def describe(xy, lv):
+                return self._sample(dmap, xy)
+        else:  # the multi-scale path of SobelNetDesNet (image_levels / merge_levels), with the exported networks
+            levels = [(i, im.contiguous()) for i, im in image_levels(img, scales)]
+            kp, level = keypoints_at_levels(levels, size, self._detect, self.conf["num_features"])
+
+            def describe(xy, lv):
+                return describe_at_levels(levels, xy, lv, size, self._describe, self.dim)
+        ori = keypoint_orientations(img, kp, level, self.conf)
+        if ori is None:
+            descs = describe(kp.xy, level)
+        else:  # the rotation variant: in each keypoint's frame (SobelNetDesNet(upright=False))
+            laf_scale = self.conf["laf_scale"]
+            scale = (torch.full_like(kp.scores, laf_scale) if level is None else
+                     kp.scores.new_tensor([laf_scale / s for s in scales])[level])
+            descs = describe_in_frames(describe, keypoint_lafs(kp, scale, ori), level)
+        return kp, descs * kp.mask[..., None], ori
 
     def _detect(self, image: torch.Tensor, mask: torch.Tensor | None) -> Keypoints:
         return detect_with_conf(self._run(self.sobelnet, image), self.conf)
 
     def _describe(self, image: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
-        return sample_descriptors(self._run(self.desnet, image), xy, self.stride)
+        return self._sample(self._run(self.desnet, image), xy)
+
+    def _sample(self, dmap: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
+        """Descriptors at ``xy`` from a dense map, with the sampler :class:`SobelNetDesNet` uses for ``upright``."""
+        sampler = sample_descriptors if self.conf["upright"] else sample_descriptor_rows
+        return sampler(dmap, xy, self.stride)
 
     def extract(self, image: ArrayLike) -> dict[str, torch.Tensor]:
         img = to_gray_tensor(image).float().contiguous()
-        kp, descs = self.detect_and_describe(img)
-        return single_image_features(kp, descs, img)
+        kp, descs, ori = self._detect_describe(img)
+        return single_image_features(kp, descs, img, ori)

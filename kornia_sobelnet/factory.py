@@ -16,7 +16,7 @@ from .detector import check_image_scales
 from .feature import DEFAULT_CONFIG, SobelNetDesNet
 from .sobelnet import SobelNet
 
-__all__ = ["build_feature", "check_device", "image_scales_arg", "sample_pair"]
+__all__ = ["build_feature", "check_device", "image_scales_arg", "upright_arg", "sample_pair"]
 
 
 def check_device(device: str) -> torch.device:
@@ -45,6 +45,14 @@ def image_scales_arg(text: str) -> tuple[float, ...]:
         raise argparse.ArgumentTypeError(str(e).replace("could not convert string to float", "not a number")) from None
 
 
+def upright_arg(text: str) -> bool:
+    """``--upright true|false`` (also yes / no, 1 / 0) as a bool, or argparse's error naming the problem."""
+    value = {"true": True, "yes": True, "1": True, "false": False, "no": False, "0": False}.get(text.strip().lower())
+    if value is None:
+        raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+    return value
+
+
 def sample_pair() -> tuple[Path, Path, Path]:
     """The shipped demo pair (HPatches v_graffiti 1 and 3 at 640x512) and its ground-truth homography file."""
     root = Path(str(importlib.resources.files("kornia_sobelnet").joinpath("assets")))
@@ -54,40 +62,42 @@ def sample_pair() -> tuple[Path, Path, Path]:
 def build_feature(weights: str | None, max_keypoints: int, nms_size: int, device: str, say=print,
                   config: str | None = None, desnet_precision: str = "auto", untrained: int | None = None,
                   threads: str | None = "auto", image_scales: tuple[float, ...] | None = None,
-                  score_ratio: float | None = None) -> SobelNetDesNet:
+                  score_ratio: float | None = None, upright: bool = True) -> SobelNetDesNet:
     """The extractor a command uses: ``--weights`` folder, else packaged weights of ``config`` (default:
     :data:`~kornia_sobelnet.feature.DEFAULT_CONFIG`), else random (and says so).
 
     ``untrained=seed`` builds the same architecture with a randomly initialised **SobelNet** (seeded) and the
     packaged DesNet: the baseline that shows what the detector's training adds (``bench ... sobelnet-untrained``).
     ``image_scales``: the multi-scale option of :data:`~kornia_sobelnet.detector.detector_default_conf` (None: the
-    default). ``score_ratio``: the detector's relative score threshold (None: the default).
+    default). ``score_ratio``: the detector's relative score threshold (None: the default). ``upright=False``: the
+    rotation variant (the rotation-trained DesNet where no ``--weights`` DesNet is given, orientations in the LAFs).
     """
     config = config or DEFAULT_CONFIG
     check_device(device)
     kw = {"num_features": max_keypoints, "nms_size": nms_size, "config": config, "desnet_precision": desnet_precision,
-          "threads": threads}
+          "threads": threads, "upright": upright}
+    variant = f"{config} configuration" + ("" if upright else ", rotation-trained DesNet")
     if image_scales is not None:
         kw["image_scales"] = tuple(image_scales)
     if score_ratio is not None:
         kw["score_ratio"] = float(score_ratio)
     if untrained is not None:
-        feat = SobelNetDesNet(pretrained=SobelNetDesNet.has_packaged_weights(config), **kw)
+        feat = SobelNetDesNet(pretrained=SobelNetDesNet.has_packaged_weights(config, upright), **kw)
         torch.manual_seed(untrained)
         feat.sobelnet.load_state_dict(SobelNet(pretrained=False, config=config).state_dict())
-        say(f"Using an UNTRAINED SobelNet (seed {untrained}) with the packaged DesNet ({config} configuration)")
+        say(f"Using an UNTRAINED SobelNet (seed {untrained}) with the packaged DesNet ({variant})")
     elif weights:
         feat = SobelNetDesNet.from_pretrained(weights, **kw)
         folder = Path(weights)
         missing = [n for n in ("sobelnet.pth", "desnet.pth") if not (folder / n).is_file()]
         if missing:
             say(f"Using {', '.join(n for n in ('sobelnet.pth', 'desnet.pth') if n not in missing)} from {weights}; "
-                f"{missing[0]} is not there: that network uses the packaged weights ({config} configuration)")
+                f"{missing[0]} is not there: that network uses the packaged weights ({variant})")
         else:
             say(f"Using weights from {weights}")
-    elif SobelNetDesNet.has_packaged_weights(config):
+    elif SobelNetDesNet.has_packaged_weights(config, upright):
         feat = SobelNetDesNet(pretrained=True, **kw)
-        say(f"Using the packaged trained SobelNet + DesNet weights ({config} configuration)")
+        say(f"Using the packaged trained SobelNet + DesNet weights ({variant})")
     else:
         torch.manual_seed(0)
         feat = SobelNetDesNet(pretrained=False, **kw)

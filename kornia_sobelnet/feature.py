@@ -10,17 +10,20 @@ from typing import Any
 
 import torch
 from kornia.color import rgb_to_grayscale
+import torch.nn.functional as F
 from kornia.feature import LocalFeature, get_laf_center, get_laf_scale, laf_is_filled
 from torch import nn
 
 from .desnet import DesNet, desnet_configs
-from .detector import Keypoints, SobelNetDetector, check_image_scales, detector_default_conf, image_levels
-from .ops import ArrayLike, check_image, image_to_level_xy, to_gray_tensor
+from .detector import (Keypoints, SobelNetDetector, check_image_scales, check_upright, detector_default_conf,
+                       image_levels, keypoint_lafs)
+from .ops import (ArrayLike, check_image, frame_points, image_to_level_xy, sample_descriptor_rows,
+                  sample_descriptors, to_gray_tensor)
 from .perf import ThreadPolicy, warm_malloc
 from .sobelnet import SobelNet, sobelnet_configs
 from .weights import config_weights_name, packaged_weights
 
-__all__ = ["DesNetDescriptor", "describe_at_levels", "SobelNetDesNet", "default_conf", "CONFIGS", "DEFAULT_CONFIG",
+__all__ = ["DesNetDescriptor", "describe_at_levels", "describe_in_frames", "SobelNetDesNet", "default_conf", "CONFIGS", "DEFAULT_CONFIG",
            "CONFIG_IMAGE_SCALES", "WIDE_BASELINE_SCALES", "AUTOCAST_DTYPES",
            "PRECISIONS", "resolve_precision", "native_cpu_bf16"]
 
@@ -79,15 +82,20 @@ def _check_config(config: str) -> None:
         raise ValueError(f"unknown config {config!r}; known: {', '.join(CONFIGS)}")
 
 
-def single_image_features(kp: Keypoints, descs: torch.Tensor, img: torch.Tensor) -> dict[str, torch.Tensor]:
-    """The ``extract`` dict of a batch of one: filled slots only, plus the image size (W, H)."""
+def single_image_features(kp: Keypoints, descs: torch.Tensor, img: torch.Tensor,
+                          orientations: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """The ``extract`` dict of a batch of one: filled slots only, plus the image size (W, H) and, when given, the
+    orientations (N,) in degrees."""
     m = kp.mask[0]
-    return {
+    out = {
         "keypoints": kp.xy[0][m],
         "scores": kp.scores[0][m],
         "descriptors": descs[0][m],
         "image_size": torch.tensor([img.shape[-1], img.shape[-2]]),
     }
+    if orientations is not None:
+        out["orientations"] = orientations[0][m]
+    return out
 
 
 def describe_at_levels(levels: list[tuple[int, torch.Tensor]], xy: torch.Tensor, level: torch.Tensor,
@@ -110,10 +118,26 @@ def describe_at_levels(levels: list[tuple[int, torch.Tensor]], xy: torch.Tensor,
     return out
 
 
+def describe_in_frames(describe: Callable[[torch.Tensor, torch.Tensor | None], torch.Tensor], lafs: torch.Tensor,
+                       level: torch.Tensor | None) -> torch.Tensor:
+    """The rotation variant's descriptors (B, N, 5 D): ``describe(points (B, M, 2), level (B, M) or None)`` (a
+    dense map's L2-normalised samples, D each) at the five :func:`~kornia_sobelnet.ops.frame_points` of every LAF
+    (its centre and where its circle meets its turned axes), concatenated in that order and L2-normalised. With
+    orientations that follow the image, the layout turns with it, so a rotation-trained map gives descriptors that
+    match across any in-plane rotation and see five times the context. Shared with the onnxruntime path."""
+    pts = frame_points(lafs)
+    b, n = pts.shape[:2]
+    lv = None if level is None else level[..., None].expand(b, n, 5).reshape(b, n * 5)
+    d = describe(pts.reshape(b, n * 5, 2), lv)
+    return F.normalize(d.reshape(b, n, -1), p=2, dim=-1)  # five unit samples: a division by sqrt(5)
+
+
 class DesNetDescriptor(nn.Module):
     r"""kornia descriptor interface for DesNet: ``(img, lafs) -> descs`` sampled at the LAF centres.
 
-    Padding slots (all-zero LAFs) get all-zero descriptors.
+    Padding slots (all-zero LAFs) get all-zero descriptors. ``in_frames=True`` (the rotation variant): each
+    descriptor is DesNet's map sampled at the LAF's centre and at the four points where its circle meets its axes,
+    concatenated (:func:`describe_in_frames`, D = 5 x DesNet's 128).
 
     Shape:
         - img: :math:`(B, 1, H, W)`, lafs: :math:`(B, N, 2, 3)`
@@ -121,8 +145,9 @@ class DesNetDescriptor(nn.Module):
     """
 
     def __init__(self, desnet: DesNet | None = None, precision: str = "fp32", image_scales: tuple[float, ...] = (1.0,),
-                 laf_scale: float = detector_default_conf["laf_scale"]) -> None:
+                 laf_scale: float = detector_default_conf["laf_scale"], in_frames: bool = False) -> None:
         super().__init__()
+        self.in_frames = bool(in_frames)
         if precision not in PRECISIONS:
             raise ValueError(f"desnet_precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
         self.desnet = desnet if desnet is not None else DesNet()
@@ -146,10 +171,11 @@ class DesNetDescriptor(nn.Module):
 
     def _describe(self, img: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
         amp = AUTOCAST_DTYPES[resolve_precision(self.precision, img.device)]
+        sampler = sample_descriptor_rows if self.in_frames else sample_descriptors  # five points per keypoint
         if amp is None:
-            return self.desnet.describe(img, xy)
+            return self.desnet.describe(img, xy, sampler)
         with torch.autocast(device_type=img.device.type, dtype=amp):
-            return self.desnet.describe(img, xy).float()
+            return self.desnet.describe(img, xy, sampler).float()
 
     def levels_of(self, lafs: torch.Tensor) -> torch.Tensor:
         """(B, N) index into ``image_scales`` nearest (in log scale) to each LAF's ``laf_scale / scale``."""
@@ -157,9 +183,29 @@ class DesNetDescriptor(nn.Module):
         ref = s.new_tensor(self.image_scales).log()
         return (s[..., None] - ref).abs().argmin(-1)
 
+    @property
+    def dim(self) -> int:
+        """Descriptor size: DesNet's, five times it with ``in_frames``."""
+        return self.desnet.dim * (5 if self.in_frames else 1)
+
+    def describe_lafs(self, img: torch.Tensor, lafs: torch.Tensor, level: torch.Tensor | None = None,
+                      levels: list[tuple[int, torch.Tensor]] | None = None) -> torch.Tensor:
+        """Descriptors (B, N, :attr:`dim`) of ``lafs``: at their centres, or in their frames with ``in_frames``;
+        ``levels``: the resized images of :func:`~kornia_sobelnet.detector.image_levels` when already made."""
+        size = tuple(img.shape[-2:])
+
+        def describe(xy: torch.Tensor, lv: torch.Tensor | None) -> torch.Tensor:
+            if levels is not None and lv is not None:
+                return self.describe_levels(levels, xy, lv, size)
+            return self.describe(img, xy, lv)
+
+        if not self.in_frames:
+            return describe(get_laf_center(lafs), level)
+        return describe_in_frames(describe, lafs, level)
+
     def forward(self, img: torch.Tensor, lafs: torch.Tensor) -> torch.Tensor:
         level = self.levels_of(lafs) if self.image_scales != (1.0,) else None
-        descs = self.describe(img, get_laf_center(lafs), level)
+        descs = self.describe_lafs(img, lafs, level)
         return descs * laf_is_filled(lafs)[..., None].to(descs.dtype)
 
 
@@ -176,6 +222,13 @@ class SobelNetDesNet(LocalFeature):
         config: named architecture, ``paper`` (the paper's networks, 6.7 GMACs at 640x480) or ``fast`` (3x3
             SobelNet with two convs per level, half-width DesNet, 1.2 GMACs); see docs/benchmarks.md for their
             speed and accuracy.
+        upright: ``True`` (default): descriptors for images that keep their "up" (the DesNet trained with in-plane
+            rotation up to 30 degrees), LAF orientation 0. ``False``: for images turned by any angle (phones,
+            drones, aerial): the packaged DesNet trained with rotations over the full circle (``fast``) or
+            [-90, 90] degrees (``paper``, the paper's Fig. 5 recipe), and each LAF (and ``extract()``'s
+            ``orientations``) carries its keypoint's intensity-centroid orientation
+            (:func:`~kornia_sobelnet.ops.centroid_orientation`). Same networks, same speed; the cost on upright
+            images is in docs/results.md ("Rotation").
         sobelnet: a SobelNet to use instead of the packaged/random one.
         desnet: a DesNet to use instead of the packaged/random one.
         **conf: other options of :data:`default_conf` (border, subpixel, laf_scale, desnet_precision,
@@ -206,13 +259,17 @@ class SobelNetDesNet(LocalFeature):
         sobelnet: SobelNet | None = None,
         desnet: DesNet | None = None,
         config: str = DEFAULT_CONFIG,
+        upright: bool = True,
         **conf: Any,
     ) -> None:
         _check_config(config)
+        check_upright(upright)
         if sobelnet is None:
             sobelnet = SobelNet(pretrained=pretrained, config=config)
         if desnet is None:
-            desnet = DesNet(pretrained=pretrained, config=config)
+            desnet = DesNet(pretrained=pretrained and upright, config=config)
+            if pretrained and not upright:
+                desnet.load_from(config_weights_name("desnet", config, upright=False))
         conf.setdefault("image_scales", CONFIG_IMAGE_SCALES.get(config, (1.0,)))
         precision = conf.pop("desnet_precision", default_conf["desnet_precision"])
         warm = bool(conf.pop("warm_malloc", default_conf["warm_malloc"]))
@@ -221,9 +278,9 @@ class SobelNetDesNet(LocalFeature):
             raise ValueError(f"threads must be 'auto' or None, got {threads!r}")
         self._thread_policy = ThreadPolicy() if threads == "auto" else None
         detector = SobelNetDetector(sobelnet, num_features=num_features, nms_size=nms_size,
-                                    score_ratio=score_ratio, **conf)
+                                    score_ratio=score_ratio, upright=upright, **conf)
         super().__init__(detector, DesNetDescriptor(desnet, precision, detector.conf["image_scales"],
-                                                    detector.conf["laf_scale"]))
+                                                    detector.conf["laf_scale"], in_frames=not upright))
         self.conf = {**detector.conf, "desnet_precision": precision, "warm_malloc": warm, "threads": threads}
         if warm:
             warm_malloc()
@@ -244,18 +301,26 @@ class SobelNetDesNet(LocalFeature):
         return {"SobelNet": sum(self.sobelnet.macs(h, w) for h, w in sizes),
                 "DesNet": sum(self.desnet.macs(h, w) for h, w in sizes)}
 
+    @property
+    def upright(self) -> bool:
+        """False when orientations are estimated (and the rotation-trained DesNet is the packaged one)."""
+        return self.detector.conf["upright"]
+
     @staticmethod
-    def has_packaged_weights(config: str = DEFAULT_CONFIG) -> bool:
-        """True when the package ships trained SobelNet and DesNet weights for ``config``."""
-        return all(packaged_weights(config_weights_name(n, config)) is not None for n in ("sobelnet", "desnet"))
+    def has_packaged_weights(config: str = DEFAULT_CONFIG, upright: bool = True) -> bool:
+        """True when the package ships trained SobelNet and DesNet weights for ``config`` (``upright=False``: the
+        rotation-trained DesNet)."""
+        return (packaged_weights(config_weights_name("sobelnet", config)) is not None
+                and packaged_weights(config_weights_name("desnet", config, upright)) is not None)
 
     @classmethod
     def from_pretrained(cls, path: str | Path | None = None, *, sobelnet: str | Path | None = None,
-                        desnet: str | Path | None = None, config: str = DEFAULT_CONFIG,
+                        desnet: str | Path | None = None, config: str = DEFAULT_CONFIG, upright: bool = True,
                         **conf: Any) -> SobelNetDesNet:
         r"""Build from weight files: a folder holding ``sobelnet.pth`` and ``desnet.pth`` (what ``train.py``
         exports), or explicit ``sobelnet=`` / ``desnet=`` paths. Each file carries its architecture; a network not
-        given comes from the package's weights for ``config``."""
+        given comes from the package's weights for ``config`` (and ``upright``)."""
+        check_upright(upright)
         if path is not None:
             folder = Path(path)
             if not folder.is_dir():
@@ -266,8 +331,8 @@ class SobelNetDesNet(LocalFeature):
                 raise FileNotFoundError(f"{path} holds neither sobelnet.pth nor desnet.pth")
         _check_config(config)
         sn = SobelNet.from_pretrained(sobelnet if sobelnet is not None else config_weights_name("sobelnet", config))
-        dn = DesNet.from_pretrained(desnet if desnet is not None else config_weights_name("desnet", config))
-        return cls(pretrained=False, sobelnet=sn, desnet=dn, **conf).eval()
+        dn = DesNet.from_pretrained(desnet if desnet is not None else config_weights_name("desnet", config, upright))
+        return cls(pretrained=False, sobelnet=sn, desnet=dn, upright=upright, **conf).eval()
 
     def compile_networks(self, **compile_kwargs: Any) -> SobelNetDesNet:
         r"""Opt-in ``torch.compile`` of the two networks' computation (the input checks stay eager).
@@ -300,15 +365,26 @@ class SobelNetDesNet(LocalFeature):
     def detect_and_describe(self, img: torch.Tensor, mask: torch.Tensor | None = None
                             ) -> tuple[Keypoints, torch.Tensor]:
         """Keypoint slots and their descriptors ``(B, N, D)`` (zero where a slot is empty), in one pass."""
-        img = self._gray(img)
+        kp, descs, _ = self._detect_describe(self._gray(img), mask)
+        return kp, descs
+
+    def _detect_describe(self, img: torch.Tensor, mask: torch.Tensor | None = None
+                         ) -> tuple[Keypoints, torch.Tensor, torch.Tensor | None]:
+        """:meth:`detect_and_describe` of a checked gray image, plus the slots' orientations (None if upright)."""
+        level, levels = None, None
         if not self.detector.multiscale:
             kp = self.detector.keypoints(img, mask)
-            descs = self.descriptor.describe(img, kp.xy)
         else:  # the resized images are made once for both networks
             levels = self.detector.levels(img, mask)
             kp, level = self.detector.keypoints_of_levels(levels, tuple(img.shape[-2:]), mask)
-            descs = self.descriptor.describe_levels(levels, kp.xy, level, tuple(img.shape[-2:]))
-        return kp, descs * kp.mask[..., None].to(img.dtype)
+        ori = self.detector.orientations(img, kp, level)
+        if ori is None:
+            descs = (self.descriptor.describe(img, kp.xy) if levels is None else
+                     self.descriptor.describe_levels(levels, kp.xy, level, tuple(img.shape[-2:])))
+        else:
+            lafs = keypoint_lafs(kp, self.detector.laf_scales(kp, level), ori)
+            descs = self.descriptor.describe_lafs(img, lafs, level, levels)
+        return kp, descs * kp.mask[..., None].to(img.dtype), ori
 
     @torch.inference_mode()
     def extract(self, image: ArrayLike) -> dict[str, torch.Tensor]:
@@ -316,10 +392,11 @@ class SobelNetDesNet(LocalFeature):
 
         Returns:
             ``{"keypoints": (N, 2) px (x, y), "scores": (N,), "descriptors": (N, D), "image_size": (2,) (W, H)}``
-            with only the filled slots, best score first.
+            with only the filled slots, best score first; with ``upright=False`` also ``"orientations": (N,)``
+            in degrees (kornia's LAF convention, :func:`~kornia_sobelnet.ops.centroid_orientation`).
         """
         p = next(self.parameters())
         img = to_gray_tensor(image).to(device=p.device, dtype=p.dtype)
         with self._threads(img):
-            kp, descs = self.detect_and_describe(img)  # checks the image
-            return single_image_features(kp, descs, img)
+            kp, descs, ori = self._detect_describe(self._gray(img))  # checks the image
+            return single_image_features(kp, descs, img, ori)

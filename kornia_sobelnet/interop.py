@@ -2,7 +2,8 @@ r"""Features and matches for other tools: hloc's HDF5 files and COLMAP databases
 
 * **hloc HDF5** (``h5py``, the ``sfm`` extra): a features file holds one group per image name (a name with ``/``
   makes nested groups, as in hloc) with ``keypoints`` (N, 2) float32 px, ``scores`` (N,), ``descriptors``
-  (D, N) -- hloc's transposed layout -- and ``image_size`` (W, H); a matches file holds one group per pair,
+  (D, N) -- hloc's transposed layout --, ``image_size`` (W, H) and, from ``--upright false``, ``orientations``
+  (N,) degrees; a matches file holds one group per pair,
   named as hloc's ``names_to_pair`` (``name0/name1`` with ``/`` inside a name replaced by ``-``), with
   ``matches0`` (N0,) int32, the index into image 1 or -1, and ``matching_scores0`` (N0,) float32.
 * **COLMAP database** (``pycolmap``, the ``sfm`` extra): cameras, images, keypoints and raw matches, ready for
@@ -79,6 +80,8 @@ def write_features_h5(path: str | Path, features: Mapping[str, Mapping], overwri
             g.create_dataset("scores", data=(np.ones(len(kp)) if scores is None else _np(scores)).astype(np.float32))
             if feat.get("image_size") is not None:
                 g.create_dataset("image_size", data=_np(feat["image_size"]).astype(np.int64))
+            if feat.get("orientations") is not None:  # degrees, kornia's LAF convention (upright=False)
+                g.create_dataset("orientations", data=_np(feat["orientations"]).astype(np.float32))
     tmp.replace(path)
     return path
 

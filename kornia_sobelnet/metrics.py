@@ -15,6 +15,7 @@ __all__ = [
     "shared_view",
     "mutual_nn_pairs",
     "repeatability",
+    "orientation_agreement",
     "match_errors",
     "corner_error",
 ]
@@ -83,6 +84,37 @@ def localisation(kp0: torch.Tensor, kp1: torch.Tensor, h_01: torch.Tensor, size0
     d, _ = _repeat_distances(kp0, kp1, h_01, size0, size1)
     rep = d <= coarse
     return float((d[rep] <= fine).sum()) / int(rep.sum()) if bool(rep.any()) else 0.0
+
+
+def orientation_agreement(kp0: torch.Tensor, kp1: torch.Tensor, ori0: torch.Tensor, ori1: torch.Tensor,
+                          h_01: torch.Tensor, size0: tuple[int, int], size1: tuple[int, int],
+                          threshold: float = 15.0, coarse: float = 3.0) -> float:
+    r"""Keypoint orientation (%Ori@15): of the keypoints that repeat within ``coarse`` px (:func:`repeatability`'s
+    mutual-nearest pairs in the shared view), the share whose orientation in image 1 is within ``threshold``
+    degrees of its image-0 orientation carried by the homography (its patch x axis ``(cos o, -sin o)``, kornia's LAF
+    convention, mapped by the Jacobian of ``h_01`` at the keypoint); 0 when none repeats."""
+    m0, m1 = shared_view(kp0, kp1, h_01, size0, size1)
+    i0, i1 = m0.nonzero().squeeze(1), m1.nonzero().squeeze(1)
+    if i0.numel() == 0 or i1.numel() == 0:
+        return 0.0
+    h = h_01.double()
+    x0 = kp0[i0].double()
+    hom = torch.cat([x0, torch.ones_like(x0[:, :1])], 1) @ h.T
+    w0 = hom[:, :2] / hom[:, 2:]
+    pairs = mutual_nn_pairs(torch.cdist(w0, kp1[i1].double()))
+    d = (w0[pairs[:, 0]] - kp1[i1][pairs[:, 1]].double()).norm(dim=1)
+    pairs = pairs[d <= coarse]
+    if pairs.shape[0] == 0:
+        return 0.0
+    a, b = i0[pairs[:, 0]], i1[pairs[:, 1]]
+    o0 = torch.deg2rad(ori0[a].double())
+    u = torch.stack([torch.cos(o0), -torch.sin(o0)], 1)  # patch x axis in image 0
+    z = hom[pairs[:, 0], 2:]
+    jac = (h[:2, :2][None] - w0[pairs[:, 0], :, None] * h[2, :2][None, None]) / z[..., None]  # (K, 2, 2)
+    v = (jac @ u[..., None])[..., 0]
+    want = -torch.rad2deg(torch.atan2(v[:, 1], v[:, 0]))
+    err = (ori1[b].double() - want + 180.0) % 360.0 - 180.0
+    return float((err.abs() <= threshold).double().mean())
 
 
 def match_errors(kp0: torch.Tensor, kp1: torch.Tensor, matches: torch.Tensor, h_01: torch.Tensor,

@@ -21,6 +21,9 @@ __all__ = [
     "check_dtype",
     "to_gray_tensor",
     "sample_descriptors",
+    "sample_descriptor_rows",
+    "centroid_orientation",
+    "frame_points",
     "strict_local_maxima",
     "min_image_size",
     "scaled_size",
@@ -453,3 +456,121 @@ def sample_descriptors(desc_map: torch.Tensor, keypoints: torch.Tensor, stride: 
     out = F.grid_sample(desc_map, grid[:, :, None, :], mode="bilinear", align_corners=True)  # (B,D,N,1)
     out = out[..., 0].permute(0, 2, 1)
     return F.normalize(out, p=2, dim=-1)
+
+
+
+def centroid_orientation(image: torch.Tensor, keypoints: torch.Tensor, radius: float = 15.0,
+                         scale: torch.Tensor | None = None) -> torch.Tensor:
+    r"""Orientation of each keypoint by its intensity centroid (Rosin 1999, as ORB), in kornia's LAF convention.
+
+    The moments ``m10 = sum dx I`` and ``m01 = sum dy I`` over a disc of ``radius`` px (times ``scale`` per
+    keypoint) about the keypoint's nearest pixel point at the centroid, ``phi = atan2(m01, m10)`` in image
+    coordinates (y down). A LAF's patch x axis is the image direction ``(cos ori, -sin ori)``
+    (:func:`kornia.feature.laf_from_center_scale_ori`), so the result is ``ori = -phi`` in degrees, within
+    ``[-180, 180]``: the patch x axis points at the centroid, and turning the image counter-clockwise on screen by
+    ``a`` degrees adds ``a`` (OpenCV's ``KeyPoint.angle`` is ``-ori mod 360``). The disc is summed row by row from
+    prefix sums of ``I`` and ``x I`` along the rows (two gathers per row and keypoint, not one per pixel); with
+    ``scale``, its rows are ``scale`` px apart and each spans its full scaled width. Pixels outside the image are
+    clamped to its border. The prefix sums are float64 on the CPU (float32 on GPUs, where turning the image
+    by 90 degrees moves an angle by up to ~0.1 degree).
+
+    Args:
+        image: gray images.
+        keypoints: pixel coordinates ``(x, y)`` in ``image``.
+        radius: disc radius in pixels at scale 1 (ORB: 15).
+        scale: per-keypoint factor on the radius (``1 / s`` for keypoints found on the image resized by ``s``).
+
+    Shape:
+        - image: :math:`(B, 1, H, W)`
+        - keypoints: :math:`(B, N, 2)`
+        - scale: :math:`(B, N)`
+        - Output: :math:`(B, N)`
+
+    Example:
+        >>> img = torch.zeros(1, 1, 64, 64); img[..., :, 40:] = 1.0  # bright on the right of the keypoint
+        >>> centroid_orientation(img, torch.tensor([[[32.0, 32.0]]])).abs().round()
+        tensor([[0.]])
+        >>> centroid_orientation(img.transpose(-1, -2), torch.tensor([[[32.0, 32.0]]])).round()  # bright below
+        tensor([[-90.]])
+    """
+    b, _, h, w = image.shape
+    r = max(1, int(round(radius)))
+    dt = keypoints.dtype
+    rows = torch.arange(-r, r + 1, device=image.device, dtype=dt)  # (R,) row offsets at scale 1
+    half = (r * r - rows * rows).clamp_min(0).sqrt().floor()  # half-width of each row: the lattice disc
+    acc = torch.float64 if image.device.type == "cpu" else torch.float32  # prefix sums of long rows: float64 on CPU
+    img = image[:, 0].to(acc)
+    xs = torch.arange(w, device=image.device, dtype=acc)
+    zero = img.new_zeros(b, h, 1)
+    p_i = torch.cat([zero, img.cumsum(-1)], -1).reshape(b, -1)  # (B, H * (W + 1)): row prefix sums of I
+    p_xi = torch.cat([zero, (img * xs).cumsum(-1)], -1).reshape(b, -1)  # ... and of x I
+    s = keypoints.new_ones(keypoints.shape[:-1]) if scale is None else scale.to(dt)
+    c = keypoints.round()
+    dy = (rows * s[..., None]).round()  # (B, N, R)
+    a = (half * s[..., None]).floor()
+    y = (c[..., 1:2] + dy).clamp(0, h - 1)
+    x0 = (c[..., 0:1] - a).clamp(0, w - 1)
+    x1 = (c[..., 0:1] + a).clamp(0, w - 1)
+    base = (y * (w + 1)).long()
+    lo, hi = (base + x0.long()).reshape(b, -1), (base + x1.long() + 1).reshape(b, -1)
+
+    def span(p: torch.Tensor) -> torch.Tensor:
+        return (p.gather(1, hi) - p.gather(1, lo)).reshape(dy.shape)
+
+    s_i, s_xi = span(p_i), span(p_xi)
+    m10 = (s_xi - c[..., 0:1].to(acc) * s_i).sum(-1)
+    m01 = ((y - c[..., 1:2]).to(acc) * s_i).sum(-1)
+    return -torch.rad2deg(torch.atan2(m01, m10)).to(dt)
+
+
+def frame_points(lafs: torch.Tensor) -> torch.Tensor:
+    r"""The centre of each LAF and the four points where its circle meets its axes: ``c``, ``c + a1``, ``c + a2``,
+    ``c - a1``, ``c - a2`` with ``a1``, ``a2`` the columns of ``A`` (the images of the patch's x and y axes).
+
+    They turn with the LAF's orientation and grow with its scale: sampled in this order from a dense map, they give
+    a descriptor laid out in the keypoint's own frame (the rotation variant's, :class:`~kornia_sobelnet.feature.
+    DesNetDescriptor`).
+
+    Shape:
+        - lafs: :math:`(B, N, 2, 3)`
+        - Output: :math:`(B, N, 5, 2)`
+
+    Example:
+        >>> from kornia.feature import laf_from_center_scale_ori
+        >>> laf = laf_from_center_scale_ori(torch.tensor([[[10.0, 20.0]]]), torch.full((1, 1, 1, 1), 2.0),
+        ...                                 torch.tensor([[[90.0]]]))
+        >>> frame_points(laf).round()[0, 0]  # x axis turned counter-clockwise: up on screen (y down)
+        tensor([[10., 20.],
+                [10., 18.],
+                [12., 20.],
+                [10., 22.],
+                [ 8., 20.]])
+    """
+    c = lafs[..., 2]
+    a1, a2 = lafs[..., 0], lafs[..., 1]
+    return torch.stack([c, c + a1, c + a2, c - a1, c - a2], dim=-2)
+
+
+def sample_descriptor_rows(desc_map: torch.Tensor, keypoints: torch.Tensor, stride: int) -> torch.Tensor:
+    r""":func:`sample_descriptors` for many points, returned as contiguous rows: the same ``grid_sample`` (same
+    convention, same clamping), normalised along the channels before the one transpose into rows instead of along
+    the strided last axis after it; equal to float rounding (tested), and faster for the rotation variant's five
+    points per keypoint.
+
+    Shape:
+        - desc_map: :math:`(B, D, H_f, W_f)`
+        - keypoints: :math:`(B, N, 2)`
+        - Output: :math:`(B, N, D)`, contiguous
+
+    Example:
+        >>> m = torch.arange(4.).view(1, 1, 2, 2)
+        >>> sample_descriptor_rows(m, torch.tensor([[[4.0, 0.0]]]), stride=8)
+        tensor([[[1.]]])
+    """
+    b, d, hf, wf = desc_map.shape
+    xy = keypoints / float(stride)
+    xy = torch.stack([xy[..., 0].clamp(0, wf - 1), xy[..., 1].clamp(0, hf - 1)], dim=-1)
+    grid = normalize_pixel_coordinates(xy, hf, wf)
+    out = F.grid_sample(desc_map, grid[:, :, None, :], mode="bilinear", align_corners=True)[..., 0]  # (B, D, N)
+    out = out * (out * out).sum(1, keepdim=True).clamp_min(1e-24).rsqrt()  # F.normalize's eps 1e-12, squared
+    return out.transpose(1, 2).contiguous()

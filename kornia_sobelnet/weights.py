@@ -81,10 +81,10 @@ def save_weights(path: str | Path, state_dict: dict[str, torch.Tensor], config: 
     return path
 
 
-def config_weights_name(net: str, config: str) -> str:
+def config_weights_name(net: str, config: str, upright: bool = True) -> str:
     """Packaged weights name of a named configuration: ``sobelnet`` / ``desnet`` for ``paper``, else
-    ``<net>_<config>``."""
-    return net if config == "paper" else f"{net}_{config}"
+    ``<net>_<config>``; ``upright=False``: the rotation-trained file, ``_rot`` appended (``desnet_fast_rot``)."""
+    return (net if config == "paper" else f"{net}_{config}") + ("" if upright else "_rot")
 
 
 def resolve_config(configs: dict[str, dict[str, Any]], config: str, defaults: dict[str, Any],

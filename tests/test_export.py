@@ -9,16 +9,20 @@ from kornia_sobelnet.cli import main  # noqa: E402
 from kornia_sobelnet.export import OnnxSobelNetDesNet, export_onnx  # noqa: E402
 
 
-@pytest.mark.parametrize(("config", "image_scales"), [("fast", (1.0,)), ("paper", (1.0,)), ("fast", (1.0, 0.7071))])
-def test_onnx_matches_pytorch(tmp_path, graffiti, config, image_scales):
+@pytest.mark.parametrize(("config", "image_scales", "upright"), [("fast", (1.0,), True), ("paper", (1.0,), True),
+                                                                ("fast", (1.0, 0.7071), True),
+                                                                ("fast", (1.0, 0.7071), False)])
+def test_onnx_matches_pytorch(tmp_path, graffiti, config, image_scales, upright):
     torch.manual_seed(0)
     # integer peaks: with random weights the maps are nearly flat and the sub-pixel parabola amplifies the 1e-6
     # differences between the runtimes (score maps agree to ~1e-6, asserted below)
     feat = SobelNetDesNet(pretrained=False, config=config, num_features=500, nms_size=5, subpixel=False,
-                          desnet_precision="fp32", image_scales=image_scales).eval()  # the ONNX graphs are float32
+                          desnet_precision="fp32", image_scales=image_scales,
+                          upright=upright).eval()  # the ONNX graphs are float32
     export_onnx(feat, tmp_path)
     ort_feat = OnnxSobelNetDesNet(tmp_path, num_features=500, nms_size=5, subpixel=False)
     assert ort_feat.conf["image_scales"] == feat.conf["image_scales"]  # read from extraction.json
+    assert ort_feat.conf["upright"] is upright
     for img in (graffiti[0][..., :240, :320], graffiti[1][..., 13:300, 7:450]):  # two sizes: dynamic H, W
         with torch.no_grad():
             torch.testing.assert_close(ort_feat._run(ort_feat.sobelnet, img), feat.sobelnet(img), atol=1e-5, rtol=0)
@@ -31,6 +35,9 @@ def test_onnx_matches_pytorch(tmp_path, graffiti, config, image_scales):
         assert same.float().mean() > 0.97, f"{same.float().mean():.3f} of the keypoints agree"
         torch.testing.assert_close(out["descriptors"][same], ref["descriptors"][j[same]], atol=1e-4, rtol=0)
         torch.testing.assert_close(out["scores"][same], ref["scores"][j[same]], atol=1e-5, rtol=1e-4)
+        assert ("orientations" in out) is (not upright) and ("orientations" in ref) is (not upright)
+        if not upright:
+            torch.testing.assert_close(out["orientations"][same], ref["orientations"][j[same]], atol=1e-3, rtol=0)
     # the smallest images torch accepts (16 px a side, the graphs' declared minimum too) run through the graphs
     tiny = graffiti[0][..., 100:120, 200:224]
     with torch.no_grad():

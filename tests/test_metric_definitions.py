@@ -133,3 +133,22 @@ def test_pose_is_chosen_by_cheirality_inliers(monkeypatch, counts, chosen):
     r, t = select_pose(stack, np.zeros((8, 2)), np.zeros((8, 2)), np.ones((8, 1), np.uint8))
     assert r[0, 0] == chosen + 1 and t.tolist() == [float(chosen)] * 3
     assert select_pose(None, np.zeros((8, 2)), np.zeros((8, 2)), None) is None
+
+
+def test_orientation_agreement_is_measured_against_the_homography():
+    """A hand-made case: image 1 is image 0 turned counter-clockwise by 90 degrees on screen (x1 = y0,
+    y1 = W - 1 - x0); orientations that turn with it agree, unturned ones do not, and half-turned half agree."""
+    from kornia_sobelnet.metrics import orientation_agreement
+
+    w = h = 100
+    h01 = torch.tensor([[0.0, 1.0, 0.0], [-1.0, 0.0, w - 1.0], [0.0, 0.0, 1.0]])
+    k0 = torch.tensor([[10.0, 20.0], [50.0, 50.0], [80.0, 30.0], [30.0, 70.0]])
+    k1 = torch.stack([k0[:, 1], w - 1 - k0[:, 0]], dim=1)
+    o0 = torch.tensor([0.0, 45.0, -170.0, 100.0])
+    size = (w, h)
+    assert orientation_agreement(k0, k1, o0, o0 + 90.0, h01, size, size) == 1.0
+    assert orientation_agreement(k0, k1, o0, o0 + 90.0 + 360.0, h01, size, size) == 1.0  # angles wrap
+    assert orientation_agreement(k0, k1, o0, o0, h01, size, size) == 0.0
+    assert orientation_agreement(k0, k1, o0, o0 + torch.tensor([90.0, 100.0, 110.0, 60.0]), h01, size, size) == 0.5
+    assert orientation_agreement(k0, k1 + 10.0, o0, o0 + 90.0, h01, size, size) == 0.0  # nothing repeats
+

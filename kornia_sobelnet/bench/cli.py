@@ -11,7 +11,7 @@ from pathlib import Path
 import torch
 
 from ..errors import require_extra
-from ..factory import image_scales_arg
+from ..factory import image_scales_arg, upright_arg
 from .extractors import DEFAULT_METHODS, METHODS, PeerUnavailable, build_extractor
 
 __all__ = ["add_bench_parser", "markdown_table"]
@@ -43,7 +43,8 @@ def _build(names: list[str], args) -> tuple[list, dict[str, str]]:
             extractors.append(build_extractor(n, args.max_keypoints, nms_size=args.nms_size, weights=args.weights,
                                               precision=getattr(args, "precision", "fp32"),
                                               image_scales=getattr(args, "image_scales", None),
-                                              score_ratio=getattr(args, "score_ratio", None)))
+                                              score_ratio=getattr(args, "score_ratio", None),
+                                              upright=getattr(args, "upright", True)))
         except PeerUnavailable as e:
             skipped[n] = str(e)
     if not extractors:
@@ -104,10 +105,10 @@ def cmd_homography(args) -> None:
     rows = []
     for m, by_split in summary.items():
         for split, s in by_split.items():
-            rows.append([m, split, s["pairs"], s["rep"], s["loc1"], s["ms"], s["mma1"], s["mma3"], s["mma5"], s["h1"],
-                         s["h3"], s["h5"], s["kpts"], s["time_ms"]])
-    print(markdown_table(["method", "split", "pairs", "%Rep@3", "%Loc@1", "%M.S@5", "%MMA@1", "%MMA@3", "%MMA@5",
-                          "H@1", "H@3", "H@5", "kpts", "ms/img"], rows))
+            rows.append([m, split, s["pairs"], s["rep"], s["loc1"], s.get("ori15", "-"), s["ms"], s["mma1"], s["mma3"],
+                         s["mma5"], s["h1"], s["h3"], s["h5"], s["kpts"], s["time_ms"]])
+    print(markdown_table(["method", "split", "pairs", "%Rep@3", "%Loc@1", "%Ori@15", "%M.S@5", "%MMA@1", "%MMA@3",
+                          "%MMA@5", "H@1", "H@3", "H@5", "kpts", "ms/img"], rows))
     written = [_finish(args, "homography", {"summary": summary, "pairs": to_json(results)}, skipped)]
     out = Path(args.out)
     written += plot_mma(summary, out / "homography_mma.png")
@@ -173,7 +174,7 @@ def cmd_speed(args) -> None:
     skipped: dict[str, str] = {}
     rows = run_speed(_methods(args.methods), sizes, args.max_keypoints, args.threads, args.warmup, args.repeats,
                      args.batch, args.device, args.precision, args.weights, args.nms_size, skipped, args.schedule,
-                     args.load, args.image_scales)
+                     args.load, args.image_scales, args.upright)
     auto = resolve_precision("auto", torch.device(args.device))
     print(_header(args, "speed") + f" | device {args.device}, {args.precision}, batch {args.batch}, "
           f"{args.schedule} schedule ({args.repeats} rounds), {args.load} busy background process(es), "
@@ -268,14 +269,15 @@ def _pixels(size: str) -> int:
 
 
 def cmd_make_val(args) -> None:
-    from .make_val import make_validation_set
+    from .make_val import FAMILIES, make_validation_set
 
     m = make_validation_set(args.root, args.out, args.sequences, args.val_fraction, args.seed,
                             tuple(d for d in args.exclude_dirs.split(",") if d), args.longest,
-                            overwrite=args.overwrite, progress=not args.no_progress)
+                            overwrite=args.overwrite, progress=not args.no_progress,
+                            families=tuple(f for f in args.families.split(",") if f))
     kinds = [s["name"][0] for s in m["sequences"]]
-    print(f"wrote {len(kinds)} sequences ({kinds.count('v')} viewpoint, {kinds.count('i')} illumination, "
-          f"{5 * len(kinds)} pairs) to {args.out} from {len(kinds)} of the {m['held_out']} held-out photos of "
+    counts = ", ".join(f"{kinds.count(FAMILIES[f])} {f}" for f in m["families"])
+    print(f"wrote {len(kinds)} sequences ({counts}, {5 * len(kinds)} pairs) to {args.out} from {len(kinds)} of the {m['held_out']} held-out photos of "
           f"{args.root} (val_fraction {args.val_fraction}; drawn with seed {args.seed}), the held-out list to "
           f"{args.out}/held_out.txt; run: kornia-sobelnet bench homography {args.out}")
 
@@ -332,6 +334,9 @@ def add_bench_parser(sub) -> None:
         p.add_argument("--weights", default=None, help="SobelNet/DesNet weights folder (default: packaged)")
         p.add_argument("--image-scales", type=image_scales_arg, default=None, metavar="S[,S...]",
                        help="our methods detect and describe on the image resized by each scale (default: 1)")
+        p.add_argument("--upright", type=upright_arg, default=True, metavar="true|false",
+                       help="false: our methods (sobelnet*) as their rotation variant (default: true; the "
+                            "sobelnet-rot / sobelnet-paper-rot methods are that variant whatever this says)")
         p.add_argument("--threads", type=int, default=2)
         p.add_argument("--out", default="bench_out", help="folder for JSON and plots")
         p.add_argument("--no-progress", action="store_true")
@@ -368,6 +373,8 @@ def add_bench_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seeds the drawn changes (the split has no seed)")
     p.add_argument("--exclude-dirs", default="", help="comma-separated top-level folders of ROOT never used")
     p.add_argument("--longest", type=int, default=800, help="photos resized to this longest side")
+    p.add_argument("--families", default="viewpoint,illumination",
+                   help="viewpoint,illumination (alternate photos) or rotation (full circle, every photo)")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_make_val)

@@ -32,6 +32,7 @@ class Features:
     keypoints: torch.Tensor  # (N, 2) float32 px
     descriptors: torch.Tensor  # (N, D) float32 (L2-normalised), or uint8 (N, 32) for binary ORB
     scores: torch.Tensor  # (N,)
+    orientations: torch.Tensor | None = None  # (N,) degrees, kornia's LAF convention; None: the method gives none
 
     @property
     def binary(self) -> bool:
@@ -88,6 +89,7 @@ def _cv_features(kps, desc, n: int, binary: bool) -> Features:
         return Features(torch.zeros(0, 2), d, torch.zeros(0))
     xy = torch.tensor([k.pt for k in kps], dtype=torch.float32)
     resp = torch.tensor([k.response for k in kps], dtype=torch.float32)
+    ori = -torch.tensor([k.angle for k in kps], dtype=torch.float32)  # OpenCV's angle is -ori (kornia) mod 360
     order = torch.argsort(resp, descending=True)[:n]
     if binary:
         d = torch.from_numpy(desc)
@@ -95,7 +97,7 @@ def _cv_features(kps, desc, n: int, binary: bool) -> Features:
         d = torch.from_numpy(desc).float()
         d = d / (d.sum(dim=1, keepdim=True) + 1e-7)  # RootSIFT: L1-normalise, sqrt -> unit L2
         d = d.sqrt()
-    return Features(xy[order], d[order], resp[order])
+    return Features(xy[order], d[order], resp[order], ori[order])
 
 
 def _opencv(create: str, binary: bool) -> Callable[..., Callable]:
@@ -185,14 +187,16 @@ def _disk(n: int, **_) -> Callable:
 
 
 def _sobelnet(config: str | None, desnet_precision: str = "auto", untrained: str | None = None,
-              threads: str | None = "auto", fixed_scales: tuple[float, ...] | None = None) -> Callable[..., Callable]:
+              threads: str | None = "auto", fixed_scales: tuple[float, ...] | None = None,
+              fixed_upright: bool | None = None) -> Callable[..., Callable]:
     """SobelNet + DesNet of a named configuration (None: the package default); ``untrained``: ``"det:SEED"`` a
     randomly initialised SobelNet with the packaged DesNet, ``"all:SEED"`` both networks random; ``threads``: the
-    feature's thread policy (``None``: torch's fixed setting); ``fixed_scales``: this method's ``image_scales``,
-    whatever ``--image-scales`` says."""
+    feature's thread policy (``None``: torch's fixed setting); ``fixed_scales`` / ``fixed_upright``: this method's
+    ``image_scales`` / ``upright``, whatever ``--image-scales`` / ``--upright`` say."""
 
     def build(n: int, nms_size: int = 15, weights: str | None = None, precision: str = "fp32",
-              image_scales: tuple[float, ...] | None = None, score_ratio: float | None = None, **_) -> Callable:
+              image_scales: tuple[float, ...] | None = None, score_ratio: float | None = None, upright: bool = True,
+              **_) -> Callable:
         import contextlib
 
         from ..factory import build_feature
@@ -200,24 +204,28 @@ def _sobelnet(config: str | None, desnet_precision: str = "auto", untrained: str
 
         which, seed = untrained.split(":") if untrained else (None, None)
         image_scales = fixed_scales if fixed_scales is not None else image_scales
+        upright = fixed_upright if fixed_upright is not None else upright
         if which == "all":
             from ..feature import DEFAULT_CONFIG, SobelNetDesNet
 
             torch.manual_seed(int(seed))
             feat = SobelNetDesNet(pretrained=False, num_features=n, nms_size=nms_size, config=config or DEFAULT_CONFIG,
-                                  desnet_precision=desnet_precision, threads=threads,
+                                  desnet_precision=desnet_precision, threads=threads, upright=upright,
                                   **({} if image_scales is None else {"image_scales": tuple(image_scales)}),
                                   **({} if score_ratio is None else {"score_ratio": score_ratio})).eval()
         else:
             feat = build_feature(weights, n, nms_size, "cpu", say=lambda *_: None, config=config,
                                  desnet_precision=desnet_precision, untrained=None if seed is None else int(seed),
-                                 threads=threads, image_scales=image_scales, score_ratio=score_ratio)
+                                 threads=threads, image_scales=image_scales, score_ratio=score_ratio,
+                                 upright=upright)
         amp = AUTOCAST_DTYPES[precision]
 
         def fn(image):
             with torch.autocast("cpu", dtype=amp) if amp is not None else contextlib.nullcontext():
                 out = feat.extract(image)
-            return Features(out["keypoints"].float(), out["descriptors"].float(), out["scores"].float())
+            ori = out.get("orientations")
+            return Features(out["keypoints"].float(), out["descriptors"].float(), out["scores"].float(),
+                            None if ori is None else ori.float())
 
         fn.feature = feat  # the speed benchmark times its networks alone too
         return fn
@@ -242,6 +250,9 @@ SOBELNET_METHODS: dict[str, tuple] = {
     "sobelnet-fixed-threads": (None, "auto", None, None),  # the default without its thread policy (speed bench)
     "sobelnet-ms": (None, "auto", None, "auto", (1.0, 0.7071)),  # + a coarser scale: wide baselines (docs/results.md)
     "sobelnet-ms-budget": (None, "auto", None, "auto", (0.7071, 0.5)),  # a multi-scale set at the default's time
+    "sobelnet-rot": (None, "auto", None, "auto", None, False),  # the rotation variant (upright=False)
+    "sobelnet-paper-rot": ("paper", "fp32", None, "auto", None, False),
+    "sobelnet-upright": (None, "auto", None, "auto", None, True),  # the default whatever --upright says
 }
 
 

@@ -2,11 +2,13 @@ r"""The paper's Table I protocol on any folder in HPatches layout (``1.png`` + `
 
 Per pair, with both keypoint sets restricted to the shared view (each set's points that land inside the other
 image): %Rep (3 px, mutual nearest keypoints, / min count), %Loc@1 (of those repeated keypoints, the share within
-1 px: :func:`~kornia_sobelnet.metrics.localisation`), %M.S (mutual-NN descriptor matches correct at 5 px,
+1 px: :func:`~kornia_sobelnet.metrics.localisation`), %Ori@15 (methods with orientations: of the repeated keypoints,
+the share whose orientation follows the homography within 15 degrees, :func:`~kornia_sobelnet.metrics.
+orientation_agreement`), %M.S (mutual-NN descriptor matches correct at 5 px,
 / min count), %MMA at 1..10 px (correct / all mutual-NN matches), the keypoint count in the shared view, and the
 homography accuracy: mean corner error of a RANSAC (3 px) fit on the matches, <= 1 / 3 / 5 px.
 Sequences are split by name (an ``hpatches_`` prefix is ignored): ``v_*`` viewpoint, ``i_*`` illumination,
-anything else ``other``; ``all`` is every pair.
+``r_*`` in-plane rotation (``bench make-val --families rotation``), anything else ``other``; ``all`` is every pair.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import numpy as np
 import torch
 
 from ..io import read_image_u8
-from ..metrics import corner_error, localisation, match_errors, repeatability, shared_view
+from ..metrics import corner_error, localisation, match_errors, orientation_agreement, repeatability, shared_view
 from .extractors import Extractor, Features
 from .matching import find_homography, mutual_nn
 
@@ -38,7 +40,7 @@ class HomographyPair:
     @property
     def split(self) -> str:
         name = self.sequence.removeprefix("hpatches_")
-        return "v" if name.startswith("v_") else "i" if name.startswith("i_") else "other"
+        return next((k for k in ("v", "i", "r") if name.startswith(f"{k}_")), "other")
 
 
 def read_sequences(root: str | Path) -> list[HomographyPair]:
@@ -75,6 +77,7 @@ class PairResult:
     h_error: float = float("inf")
     time_s: float = 0.0
     loc1: float = 0.0
+    ori15: float | None = None  # methods that give orientations (RootSIFT, ORB, ours with upright=False)
 
 
 def evaluate_pair(f0, f1, h_01: torch.Tensor, size0, size1) -> dict:
@@ -91,8 +94,12 @@ def evaluate_pair(f0, f1, h_01: torch.Tensor, size0, size1) -> dict:
     all_pairs = mutual_nn(f0, f1)
     h_est = find_homography(f0.keypoints[all_pairs[:, 0]], f1.keypoints[all_pairs[:, 1]])
     h_err = float(corner_error(torch.from_numpy(h_est), h_01.double(), *size0)) if h_est is not None else float("inf")
+    ori15 = None
+    if f0.orientations is not None and f1.orientations is not None:
+        ori15 = orientation_agreement(f0.keypoints[m0], f1.keypoints[m1], f0.orientations[m0], f1.orientations[m1],
+                                      h_01, size0, size1)
     return {"rep": rep, "ms": ms, "mma": mma, "kpts": n, "matches": int(pairs.shape[0]), "h_error": h_err,
-            "loc1": loc1}
+            "loc1": loc1, "ori15": ori15}
 
 
 def evaluate_homography(extractors: list[Extractor], pairs: list[HomographyPair], progress: bool = True
@@ -127,12 +134,12 @@ def evaluate_homography(extractors: list[Extractor], pairs: list[HomographyPair]
 
 
 def summarize(results: list[PairResult]) -> dict[str, dict[str, dict[str, float]]]:
-    """method -> split (v / i / other / all) -> mean metrics (percent) over pairs."""
+    """method -> split (v / i / r / other / all) -> mean metrics (percent) over pairs."""
     out: dict[str, dict[str, dict[str, float]]] = {}
     for method in dict.fromkeys(r.method for r in results):
         rs = [r for r in results if r.method == method]
         out[method] = {}
-        for split in ["v", "i", "other", "all"]:
+        for split in ["v", "i", "r", "other", "all"]:
             sub = rs if split == "all" else [r for r in rs if r.split == split]
             if not sub:
                 continue
@@ -148,6 +155,9 @@ def summarize(results: list[PairResult]) -> dict[str, dict[str, dict[str, float]
                 "h5": 100 * float(np.mean(herr <= 5)),
                 "time_ms": 1000 * float(np.mean([r.time_s for r in sub])),
             }
+            ori = [r.ori15 for r in sub if r.ori15 is not None]
+            if ori:
+                out[method][split]["ori15"] = 100 * float(np.mean(ori))
     return out
 
 

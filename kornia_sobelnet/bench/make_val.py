@@ -13,7 +13,11 @@ in the HPatches folder layout that ``bench homography`` reads:
   harder with k; every target pixel comes from inside the photo (no black borders: a homography whose window
   leaves the photo is drawn again, milder);
 * ``i_<folder>_<photo>`` (illumination, odd-numbered photos): the same window under gamma, contrast and
-  brightness changes, Gaussian blur and Gaussian noise, stronger with k; ``H_1_k`` is the identity.
+  brightness changes, Gaussian blur and Gaussian noise, stronger with k; ``H_1_k`` is the identity;
+* ``r_<folder>_<photo>`` (rotation, every photo, only with ``families=("rotation",)``): ``1.png`` is a square
+  window of the photo, ``k.png`` the same window turned in-plane by ``60 (k - 1) ± U(0, 15)`` degrees about
+  its centre (45 to 315 degrees over k = 2..6: the full circle), no scale or perspective change, every pixel
+  from inside the photo.
 
 ``H_1_k`` maps pixels of ``1.png`` to ``k.png`` (origin at the centre of the top-left pixel, as HPatches).
 Everything is drawn from ``torch.Generator`` seeded by (seed, sequence index): the same command writes the same
@@ -36,7 +40,11 @@ from ..data.split import HELD_OUT_FILE, split_files, write_file_list
 from ..data.homographic import blur_and_noise
 from ..io import read_image, write_rgb
 
-__all__ = ["make_validation_set", "viewpoint_homography", "illumination_change"]
+__all__ = ["make_validation_set", "viewpoint_homography", "illumination_change", "rotation_homography",
+           "FAMILIES"]
+
+#: Sequence families of :func:`make_validation_set`: name -> sequence-name prefix.
+FAMILIES: dict[str, str] = {"viewpoint": "v", "illumination": "i", "rotation": "r"}
 
 #: difficulty of target k (2..6) in (0, 1]
 _DIFFICULTY = {k: (k - 1) / 5.0 for k in range(2, 7)}
@@ -89,6 +97,26 @@ def viewpoint_homography(src_size: tuple[int, int], out_size: tuple[int, int], d
     raise ValueError(f"could not fit a {ow}x{oh} window into a {sw}x{sh} photo after {tries} draws")
 
 
+def rotation_homography(src_size: tuple[int, int], side: int, k: int, g: torch.Generator
+                        ) -> tuple[torch.Tensor, dict]:
+    r"""(3, 3) float64 homography taking the pixels of a ``side`` x ``side`` target into the source photo
+    (``src_size`` = (W, H)): the central square window turned by ``60 (k - 1) ± U(0, 15)`` degrees about its centre.
+
+    The square's side is at most ``min(W, H) / sqrt(2)``, so the turned window stays inside the photo at every angle.
+    """
+    sw, sh = src_size
+    if side * math.sqrt(2) > min(sw, sh) - 2:
+        raise ValueError(f"a {side} px square does not stay inside a {sw}x{sh} photo when turned")
+    deg = 60.0 * (k - 1) + _sign(g) * _u(g, 0.0, 15.0)
+    theta = math.radians(deg)
+    rot = torch.tensor([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]], dtype=torch.float64)
+    c = (side - 1) / 2.0
+    c_src = torch.tensor([(sw - 1) / 2.0, (sh - 1) / 2.0], dtype=torch.float64)
+    q = c_src + (_corners(side, side) - c) @ rot.T
+    h = get_perspective_transform(_corners(side, side)[None].float(), q[None].float())[0].double()
+    return h / h[2, 2], {"rotation_deg": deg}
+
+
 def illumination_change(rgb: torch.Tensor, difficulty: float, g: torch.Generator) -> tuple[torch.Tensor, dict]:
     r"""An RGB (3, H, W) image in [0, 1] under a random illumination / sensor change, and its parameters.
 
@@ -120,7 +148,7 @@ def _source(path: Path, longest: int) -> torch.Tensor:
 def make_validation_set(root: str | Path, out: str | Path, sequences: int = 40, val_fraction: float = 0.05,
                         seed: int = 0, exclude_dirs: tuple[str, ...] = (), longest: int = 800,
                         window: float = 0.6, min_side: int = 300, overwrite: bool = False,
-                        progress: bool = True) -> dict:
+                        progress: bool = True, families: tuple[str, ...] = ("viewpoint", "illumination")) -> dict:
     r"""Write the validation benchmark (see the module docstring) and return its manifest.
 
     Args:
@@ -133,10 +161,16 @@ def make_validation_set(root: str | Path, out: str | Path, sequences: int = 40, 
         longest: the photo is resized so that its longest side is this many pixels.
         window: the reference image is the central ``window`` share of the resized photo (each side).
         min_side: held-out photos whose shorter side (before resizing) is smaller are skipped.
+        families: ``("viewpoint", "illumination")`` (default): viewpoint and illumination sequences on alternate
+            photos; ``("rotation",)``: one full-circle rotation sequence per photo (with the same photos, the
+            drawn angles seeded apart from the other families').
     """
     from tqdm import tqdm
 
     root, out = Path(root), Path(out)
+    families = tuple(families)
+    if families not in (("viewpoint", "illumination"), ("rotation",)):
+        raise ValueError(f"families must be viewpoint,illumination or rotation, got {','.join(families)}")
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise FileExistsError(f"{out} exists and is not empty: pass --overwrite to replace it")
     _, held = split_files(list_images(root), root, val_fraction)
@@ -158,15 +192,20 @@ def make_validation_set(root: str | Path, out: str | Path, sequences: int = 40, 
     write_file_list(out / HELD_OUT_FILE, held, root,
                     header=f"held-out photos of {root} at val_fraction {val_fraction} (kornia_sobelnet.data.split)")
     manifest = {"root": str(root), "val_fraction": val_fraction, "seed": seed, "exclude_dirs": sorted(skip),
-                "split": "kornia_sobelnet.data.split (hash of path / video sequence)", "held_out": len(held), "longest": longest, "window": window, "sequences": []}
+                "split": "kornia_sobelnet.data.split (hash of path / video sequence)", "held_out": len(held),
+                "longest": longest, "window": window, "families": list(families), "sequences": []}
+    rotation = families == ("rotation",)
     for i, path in enumerate(tqdm(chosen, desc="make-val", unit="seq", disable=not progress)):
-        g = torch.Generator().manual_seed(seed * 1_000_003 + i)
+        g = torch.Generator().manual_seed(seed * 1_000_003 + i + (500_000 if rotation else 0))
         src = _source(path, longest)
         sh, sw = src.shape[-2:]
-        oh, ow = round(window * sh), round(window * sw)
+        if rotation:  # the largest square that stays inside the photo when turned, less a pixel
+            oh = ow = int((min(sh, sw) - 3) / math.sqrt(2))
+        else:
+            oh, ow = round(window * sh), round(window * sw)
         y0, x0 = (sh - oh) // 2, (sw - ow) // 2
         ref = src[:, y0 : y0 + oh, x0 : x0 + ow]
-        kind = "v" if i % 2 == 0 else "i"
+        kind = "r" if rotation else "v" if i % 2 == 0 else "i"
         rel = path.relative_to(root)
         name = f"{kind}_{'_'.join(rel.parts[:-1] + (path.stem,))}".replace(" ", "_")
         seq = out / name
@@ -175,8 +214,9 @@ def make_validation_set(root: str | Path, out: str | Path, sequences: int = 40, 
         entry = {"name": name, "source": str(rel), "size": [ow, oh], "targets": {}}
         h_src_ref = torch.tensor([[1.0, 0, x0], [0, 1.0, y0], [0, 0, 1.0]], dtype=torch.float64)
         for k, d in _DIFFICULTY.items():
-            if kind == "v":
-                h_src_tgt, params = viewpoint_homography((sw, sh), (ow, oh), d, g)
+            if kind in "vr":
+                h_src_tgt, params = (viewpoint_homography((sw, sh), (ow, oh), d, g) if kind == "v" else
+                                     rotation_homography((sw, sh), ow, k, g))
                 h_tgt_src = torch.linalg.inv(h_src_tgt)
                 img = warp_perspective(src[None], h_tgt_src[None].float(), (oh, ow), align_corners=True)[0]
                 h_1k = h_tgt_src @ h_src_ref

@@ -23,9 +23,9 @@ def plot_mma(summary: dict, path: Path) -> list[Path]:
     plt = _plt()
     if plt is None:
         return []
-    splits = [s for s in ("v", "i", "other", "all") if any(s in v for v in summary.values())]
+    splits = [s for s in ("v", "i", "r", "other", "all") if any(s in v for v in summary.values())]
     fig, axes = plt.subplots(1, len(splits), figsize=(4.2 * len(splits), 3.6), squeeze=False)
-    names = {"v": "viewpoint", "i": "illumination", "other": "other", "all": "all"}
+    names = {"v": "viewpoint", "i": "illumination", "r": "rotation", "other": "other", "all": "all"}
     for ax, split in zip(axes[0], splits):
         for method, by in summary.items():
             if split in by:

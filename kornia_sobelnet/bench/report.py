@@ -30,7 +30,10 @@ class Row:
     peer: bool = False  # measured in the peers' run (their networks do not change with our weights)
 
     def src(self, name: str) -> str:
-        return name.format(peers="_peers" if self.peer else "")
+        """The source of a column: ``{peers}`` is ``_peers`` for a peer's row; ``{up}`` is the row's own source
+        measured on the upright validation set (``rot_snap_X`` -> ``rot_snap_up_X``)."""
+        return name.format(peers="_peers" if self.peer else "",
+                           up=self.source.replace("rot_snap_", "rot_snap_up_", 1))
 
 
 @dataclass(frozen=True)
@@ -208,6 +211,46 @@ _CONTROL_ROWS = (("default, torch's fixed threads", "sobelnet-fixed-threads"),
                  ("default, one thread", "sobelnet-one-thread"), ("XFeat, one thread", "xfeat-one-thread"),
                  ("XFeat under the default's thread policy", "xfeat-thread-policy"))
 
+def _rotation_snapshots(root: Path) -> tuple[Row, ...]:
+    """The rotation runs' snapshots on the rotation validation family (``docs/results/rot_snap_<run>_<step>.json``,
+    with ``rot_snap_up_<run>_<step>.json`` the same snapshot on the upright validation set)."""
+    found = []
+    for path in (root / "docs" / "results").glob("rot_snap_[fp]*_*.json"):
+        run, step = path.stem.removeprefix("rot_snap_").rsplit("_", 1)
+        found.append((run, int(step)))
+    shipped = json.loads((root / "docs" / "results" / "shipped.json").read_text()) \
+        if (root / "docs" / "results" / "shipped.json").is_file() else {}
+    rows = []
+    for run, step in sorted(found):
+        method = "sobelnet-paper-rot" if run.startswith("paper") else "sobelnet-rot"
+        label = f"`{run}` step {step}"
+        if shipped.get(f"desnet_{run}_step") == step:
+            label = f"**{label} (shipped)**"
+        rows.append(Row(label, f"rot_snap_{run}_{step}", method))
+    return tuple(rows)
+
+
+#: the rotation trade-off: every row from the same run of each benchmark (rotation validation family, upright
+#: validation, test, speed)
+_ROTATION_ROWS = (
+    ("default (`fast`, upright)", "sobelnet"),
+    ("**rotation variant** (`fast`, `upright=False`)", "sobelnet-rot"),
+    ("`paper` (upright)", "sobelnet-paper"),
+    ("`paper`, `upright=False` (the paper's [-90, 90] recipe)", "sobelnet-paper-rot"),
+    ("untrained (both networks random, seed 0)", "sobelnet-random"),
+    ("OpenCV RootSIFT", "sift"),
+    ("OpenCV ORB", "orb"),
+    ("XFeat", "xfeat"),
+    ("ALIKED-n16", "aliked-n16"),
+)
+_ROTATION_COLS = (
+    Col("rotated %Rep@3", "rep"), Col("rotated %Ori@15", "ori15"), Col("rotated %MMA@1 / @3 / H@3", "mma1/mma3/h3"),
+    Col("upright val %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="rot_valup"),
+    Col("test %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="rot_test"),
+    Col("640x480 ms p50 / p90", "640x480:extract:ms_per_image/640x480:extract:p90_ms", source="rot_speed"),
+    Col("x SIFT", "640x480:extract:ratio_to_sift", source="rot_speed"),
+)
+
 TABLES: dict[str, Table] = {
     "readme": Table(
         _rows("val_homography{peers}", _OURS_AND_PEERS[:7]),
@@ -232,6 +275,14 @@ TABLES: dict[str, Table] = {
     "test": Table(_rows("test_homography{peers}", _OURS_AND_PEERS), _HOMOGRAPHY),
     "test_paper": Table(_rows("test_paper{peers}", _OURS_AND_PEERS), _CHECK_COLS),
     "multiview": Table(_rows("multiview{peers}", _OURS_AND_PEERS), _MULTIVIEW),
+    "rotation": Table(tuple(Row(label, "rot_val", m) for label, m in _ROTATION_ROWS), _ROTATION_COLS,
+                      note="Rotated: `bench make-val --families rotation` (200 pairs: 40 held-out photos, each turned "
+                           "by 45-315 degrees). Upright val: the validation set above. Test: "
+                           "`../shared/data/homography`. 2048 keypoints, NMS 5 (ours), mutual NN, RANSAC 3 px; speed "
+                           "as in the speed table (2 threads, idle)."),
+    "rotation_selection": Table(_rotation_snapshots, (
+        Col("rotated %MMA@1 / @3 / H@3", "mma1/mma3/h3"), Col("rotated %M.S@5", "ms"),
+        Col("upright val %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="{up}"))),
     "speed": Table(_rows("speed", _SPEED_ROWS), _SPEED, precision_col=True),
     "speed_load": Table(_rows("speed_load1", _SPEED_ROWS + _CONTROL_ROWS), _SPEED, precision_col=True,
                         note="One busy background process (`--load 1`)."),

@@ -122,8 +122,8 @@ def percentile(values: list[float], q: float) -> float:
 def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: int = 2048, threads: int = 2,
               warmup: int = 3, repeats: int = 10, batch: int = 1, device: str = "cpu", precision: str = "fp32",
               weights: str | None = None, nms_size: int = 5, skipped: dict | None = None,
-              schedule: str = "interleaved", load: int = 0, image_scales: tuple[float, ...] | None = None
-              ) -> list[SpeedRow]:
+              schedule: str = "interleaved", load: int = 0, image_scales: tuple[float, ...] | None = None,
+              upright: bool = True) -> list[SpeedRow]:
     """Rows of (method, part, size) timings.
 
     Every method's ``extract`` row starts from the same thing: the 8-bit ``HxWx3`` RGB array of a file, through
@@ -168,7 +168,7 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
             continue
         try:
             built[name] = build_extractor(name, num_features, nms_size=nms_size, weights=weights,
-                                          image_scales=image_scales)
+                                          image_scales=image_scales, upright=upright)
         except PeerUnavailable as e:
             skipped[name] = str(e)
             continue
