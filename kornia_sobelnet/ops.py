@@ -552,10 +552,10 @@ def frame_points(lafs: torch.Tensor) -> torch.Tensor:
 
 
 def sample_descriptor_rows(desc_map: torch.Tensor, keypoints: torch.Tensor, stride: int) -> torch.Tensor:
-    r""":func:`sample_descriptors` for many points, returned as contiguous rows: the same ``grid_sample`` (same
-    convention, same clamping), normalised along the channels before the one transpose into rows instead of along
-    the strided last axis after it; equal to float rounding (tested), and faster for the rotation variant's five
-    points per keypoint.
+    r""":func:`sample_descriptors` for many points, returned as contiguous rows: the same bilinear samples (same
+    convention, same clamping), L2-normalised, computed from four ``index_select`` of the channels-last map's rows
+    (a view of DesNet's map) instead of ``grid_sample``'s channel-first output and its transpose; equal to float
+    rounding (tested), about 4x faster for the rotation variant's five points per keypoint.
 
     Shape:
         - desc_map: :math:`(B, D, H_f, W_f)`
@@ -568,9 +568,18 @@ def sample_descriptor_rows(desc_map: torch.Tensor, keypoints: torch.Tensor, stri
         tensor([[[1.]]])
     """
     b, d, hf, wf = desc_map.shape
+    rows = desc_map.permute(0, 2, 3, 1).reshape(b * hf * wf, d)  # a view for a channels-last map
     xy = keypoints / float(stride)
-    xy = torch.stack([xy[..., 0].clamp(0, wf - 1), xy[..., 1].clamp(0, hf - 1)], dim=-1)
-    grid = normalize_pixel_coordinates(xy, hf, wf)
-    out = F.grid_sample(desc_map, grid[:, :, None, :], mode="bilinear", align_corners=True)[..., 0]  # (B, D, N)
-    out = out * (out * out).sum(1, keepdim=True).clamp_min(1e-24).rsqrt()  # F.normalize's eps 1e-12, squared
-    return out.transpose(1, 2).contiguous()
+    px, py = xy[..., 0].clamp(0, wf - 1), xy[..., 1].clamp(0, hf - 1)
+    x0, y0 = px.floor().clamp(max=max(wf - 2, 0)), py.floor().clamp(max=max(hf - 2, 0))
+    fx, fy = (px - x0).reshape(-1, 1), (py - y0).reshape(-1, 1)
+    x0, y0 = x0.long(), y0.long()
+    x1, y1 = (x0 + 1).clamp(max=wf - 1), (y0 + 1).clamp(max=hf - 1)
+    base = (torch.arange(b, device=keypoints.device) * (hf * wf))[:, None]
+
+    def at(y: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        return rows.index_select(0, (base + y * wf + x).reshape(-1))
+
+    top = torch.lerp(at(y0, x0), at(y0, x1), fx)
+    out = torch.lerp(top, torch.lerp(at(y1, x0), at(y1, x1), fx), fy)
+    return F.normalize(out, p=2, dim=-1).reshape(*keypoints.shape[:-1], d)

@@ -205,3 +205,21 @@ def test_image_dtype_other_than_the_networks_is_a_clear_error(dtype):
     with torch.autocast("cpu", dtype=torch.bfloat16):  # autocast converts by itself: no error
         assert SobelNet().eval()(torch.rand(1, 1, 32, 32)).shape == (1, 1, 32, 32)
     assert SobelNet().eval().to(dtype)(x).dtype == dtype  # a converted network takes its own dtype
+
+
+def test_peer_weights_load_strictly(monkeypatch):
+    """ALIKED loads with every packaged tensor in place (only kornia's derived buffer may be missing); a file that
+    lacks a real parameter is one clear error, not a partly random peer or teacher."""
+    import kornia_sobelnet.peers as peers
+    from kornia_sobelnet.errors import MissingExtraError
+
+    try:
+        net = peers.load_peer("aliked-n16")
+    except MissingExtraError:
+        pytest.skip("the peers' weights are not installed")
+    assert not net.training
+    real = torch.load
+    monkeypatch.setattr(torch, "load", lambda *a, **k: {kk: v for kk, v in real(*a, **k).items()
+                                                         if not kk.startswith("score_head")})
+    with pytest.raises(ValueError, match="aliked-n16: the packaged weights do not fit kornia's ALIKED .*score_head"):
+        peers.load_peer("aliked-n16")
