@@ -29,7 +29,7 @@ from .sobelnet import SobelNet
 
 __all__ = ["Keypoints", "detect_keypoints", "detect_with_conf", "edge_like", "normalize_scores", "SobelNetDetector",
            "detector_default_conf", "image_levels", "merge_levels", "keypoints_at_levels", "check_image_scales",
-           "check_upright", "keypoint_orientations", "keypoint_lafs"]
+           "check_upright", "keypoint_laf_scales", "keypoint_orientations", "keypoint_lafs"]
 
 detector_default_conf: dict[str, Any] = {
     "num_features": 2048,  # top-k slots per image (paper: 5k for HPatches / FM-Bench, 20k for ETH)
@@ -306,6 +306,14 @@ def keypoints_at_levels(levels: list[tuple[int, torch.Tensor]], image_size: tupl
     return merge_levels(found, sizes, image_size, k)
 
 
+def keypoint_laf_scales(kp: Keypoints, level: torch.Tensor | None, conf: dict[str, Any]) -> torch.Tensor:
+    """(B, N) LAF scale of each slot: ``laf_scale / image_scales[level]`` (``laf_scale`` for one scale). Shared by
+    :class:`SobelNetDetector` and the onnxruntime path."""
+    if level is None:
+        return torch.full_like(kp.scores, conf["laf_scale"])
+    return kp.scores.new_tensor([conf["laf_scale"] / s for s in conf["image_scales"]])[level]
+
+
 def keypoint_orientations(image: torch.Tensor, kp: Keypoints, level: torch.Tensor | None, conf: dict[str, Any]
                           ) -> torch.Tensor | None:
     """(B, N) orientations in degrees of the slots of ``kp`` found on ``image`` (``level``: index into
@@ -404,11 +412,8 @@ class SobelNetDetector(nn.Module):
         return detect_with_conf(score, self.conf)
 
     def laf_scales(self, kp: Keypoints, level: torch.Tensor | None) -> torch.Tensor:
-        """(B, N) LAF scale of each slot: ``laf_scale / image_scales[level]`` (``laf_scale`` for one scale)."""
-        if level is None:
-            return torch.full_like(kp.scores, self.conf["laf_scale"])
-        per_level = kp.scores.new_tensor([self.conf["laf_scale"] / s for s in self.conf["image_scales"]])
-        return per_level[level]
+        """(B, N) LAF scale of each slot (:func:`keypoint_laf_scales`)."""
+        return keypoint_laf_scales(kp, level, self.conf)
 
     def orientations(self, image: torch.Tensor, kp: Keypoints, level: torch.Tensor | None) -> torch.Tensor | None:
         """(B, N) orientation in degrees of each slot (kornia's LAF convention, 0 for empty slots): the intensity
@@ -416,11 +421,11 @@ class SobelNetDetector(nn.Module):
         ``upright``."""
         return keypoint_orientations(image, kp, level, self.conf)
 
-    def lafs(self, image: torch.Tensor, kp: Keypoints, level: torch.Tensor | None) -> torch.Tensor:
-        """(B, N, 2, 3) LAFs of the slots: centre, ``laf_scales`` and (unless ``upright``) :meth:`orientations`;
-        all-zero for empty slots."""
-        return keypoint_lafs(kp, self.laf_scales(kp, level), self.orientations(image, kp, level))
+    def lafs(self, kp: Keypoints, level: torch.Tensor | None, ori: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, N, 2, 3) LAFs of the slots: centre, ``laf_scales`` and the orientations ``ori`` (:meth:`orientations`;
+        None: 0); all-zero for empty slots."""
+        return keypoint_lafs(kp, self.laf_scales(kp, level), ori)
 
     def forward(self, image: torch.Tensor, mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         kp, level = self.keypoints_with_levels(image, mask)
-        return self.lafs(image, kp, level), kp.scores
+        return self.lafs(kp, level, self.orientations(image, kp, level)), kp.scores

@@ -21,6 +21,7 @@ from .detector import (
     detect_with_conf,
     detector_default_conf,
     image_levels,
+    keypoint_laf_scales,
     keypoint_lafs,
     keypoint_orientations,
     keypoints_at_levels,
@@ -121,10 +122,8 @@ class OnnxSobelNetDesNet:
         if ori is None:
             descs = describe(kp.xy, level)
         else:  # the rotation variant: in each keypoint's frame (SobelNetDesNet(upright=False))
-            laf_scale = self.conf["laf_scale"]
-            scale = (torch.full_like(kp.scores, laf_scale) if level is None else
-                     kp.scores.new_tensor([laf_scale / s for s in scales])[level])
-            descs = describe_in_frames(describe, keypoint_lafs(kp, scale, ori), level)
+            lafs = keypoint_lafs(kp, keypoint_laf_scales(kp, level, self.conf), ori)
+            descs = describe_in_frames(describe, lafs, level)
         return kp, descs * kp.mask[..., None], ori
 
     def _detect(self, image: torch.Tensor, mask: torch.Tensor | None) -> Keypoints:

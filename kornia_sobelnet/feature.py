@@ -9,22 +9,22 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from kornia.color import rgb_to_grayscale
 import torch.nn.functional as F
+from kornia.color import rgb_to_grayscale
 from kornia.feature import LocalFeature, get_laf_center, get_laf_scale, laf_is_filled
 from torch import nn
 
 from .desnet import DesNet, desnet_configs
 from .detector import (Keypoints, SobelNetDetector, check_image_scales, check_upright, detector_default_conf,
-                       image_levels, keypoint_lafs)
+                       image_levels)
 from .ops import (ArrayLike, check_image, frame_points, image_to_level_xy, sample_descriptor_rows,
                   sample_descriptors, to_gray_tensor)
 from .perf import ThreadPolicy, warm_malloc
 from .sobelnet import SobelNet, sobelnet_configs
 from .weights import config_weights_name, packaged_weights
 
-__all__ = ["DesNetDescriptor", "describe_at_levels", "describe_in_frames", "SobelNetDesNet", "default_conf", "CONFIGS", "DEFAULT_CONFIG",
-           "CONFIG_IMAGE_SCALES", "WIDE_BASELINE_SCALES", "AUTOCAST_DTYPES",
+__all__ = ["DesNetDescriptor", "describe_at_levels", "describe_in_frames", "SobelNetDesNet", "default_conf",
+           "CONFIGS", "DEFAULT_CONFIG", "CONFIG_IMAGE_SCALES", "WIDE_BASELINE_SCALES", "AUTOCAST_DTYPES",
            "PRECISIONS", "resolve_precision", "native_cpu_bf16"]
 
 #: Everything a user may set, at a glance: the detector options of :data:`detector_default_conf`, plus
@@ -382,8 +382,7 @@ class SobelNetDesNet(LocalFeature):
             descs = (self.descriptor.describe(img, kp.xy) if levels is None else
                      self.descriptor.describe_levels(levels, kp.xy, level, tuple(img.shape[-2:])))
         else:
-            lafs = keypoint_lafs(kp, self.detector.laf_scales(kp, level), ori)
-            descs = self.descriptor.describe_lafs(img, lafs, level, levels)
+            descs = self.descriptor.describe_lafs(img, self.detector.lafs(kp, level, ori), level, levels)
         return kp, descs * kp.mask[..., None].to(img.dtype), ori
 
     @torch.inference_mode()

@@ -458,7 +458,6 @@ def sample_descriptors(desc_map: torch.Tensor, keypoints: torch.Tensor, stride: 
     return F.normalize(out, p=2, dim=-1)
 
 
-
 def centroid_orientation(image: torch.Tensor, keypoints: torch.Tensor, radius: float = 15.0,
                          scale: torch.Tensor | None = None) -> torch.Tensor:
     r"""Orientation of each keypoint by its intensity centroid (Rosin 1999, as ORB), in kornia's LAF convention.
@@ -494,7 +493,7 @@ def centroid_orientation(image: torch.Tensor, keypoints: torch.Tensor, radius: f
         tensor([[-90.]])
     """
     b, _, h, w = image.shape
-    r = max(1, int(round(radius)))
+    r = max(1, round(radius))
     dt = keypoints.dtype
     rows = torch.arange(-r, r + 1, device=image.device, dtype=dt)  # (R,) row offsets at scale 1
     half = (r * r - rows * rows).clamp_min(0).sqrt().floor()  # half-width of each row: the lattice disc

@@ -219,7 +219,7 @@ def test_row_sampler_equals_grid_sample(size):
     from kornia_sobelnet.ops import sample_descriptor_rows, sample_descriptors
 
     g = torch.Generator().manual_seed(0)
-    b, d, hf, wf = size
+    b, _, hf, wf = size
     dmap = torch.nn.functional.normalize(torch.randn(*size, generator=g), dim=1)
     xy = torch.rand(b, 300, 2, generator=g) * torch.tensor([8.0 * wf + 40, 8.0 * hf + 40]) - 20.0
     xy[:, :4] = torch.tensor([[0.0, 0.0], [8.0 * (wf - 1), 8.0 * (hf - 1)], [8.0 * (wf - 1), 0.0], [3.0, 8.0 * (hf - 1)]])

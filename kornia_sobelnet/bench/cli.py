@@ -277,7 +277,8 @@ def cmd_make_val(args) -> None:
                             families=tuple(f for f in args.families.split(",") if f))
     kinds = [s["name"][0] for s in m["sequences"]]
     counts = ", ".join(f"{kinds.count(FAMILIES[f])} {f}" for f in m["families"])
-    print(f"wrote {len(kinds)} sequences ({counts}, {5 * len(kinds)} pairs) to {args.out} from {len(kinds)} of the {m['held_out']} held-out photos of "
+    print(f"wrote {len(kinds)} sequences ({counts}, {5 * len(kinds)} pairs) to {args.out} from {len(kinds)} of the "
+          f"{m['held_out']} held-out photos of "
           f"{args.root} (val_fraction {args.val_fraction}; drawn with seed {args.seed}), the held-out list to "
           f"{args.out}/held_out.txt; run: kornia-sobelnet bench homography {args.out}")
 

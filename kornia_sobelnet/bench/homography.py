@@ -25,9 +25,12 @@ from ..metrics import corner_error, localisation, match_errors, orientation_agre
 from .extractors import Extractor, Features
 from .matching import find_homography, mutual_nn
 
-__all__ = ["HomographyPair", "read_sequences", "evaluate_pair", "evaluate_homography", "summarize", "THRESHOLDS"]
+__all__ = ["SPLITS", "HomographyPair", "read_sequences", "evaluate_pair", "evaluate_homography", "summarize", "THRESHOLDS"]
 
 THRESHOLDS = list(range(1, 11))
+
+#: sequence-name prefix -> split (``other``: any other name; ``all``: every pair)
+SPLITS: dict[str, str] = {"v": "viewpoint", "i": "illumination", "r": "rotation"}
 
 
 @dataclass
@@ -40,7 +43,7 @@ class HomographyPair:
     @property
     def split(self) -> str:
         name = self.sequence.removeprefix("hpatches_")
-        return next((k for k in ("v", "i", "r") if name.startswith(f"{k}_")), "other")
+        return next((k for k in SPLITS if name.startswith(f"{k}_")), "other")
 
 
 def read_sequences(root: str | Path) -> list[HomographyPair]:
@@ -139,7 +142,7 @@ def summarize(results: list[PairResult]) -> dict[str, dict[str, dict[str, float]
     for method in dict.fromkeys(r.method for r in results):
         rs = [r for r in results if r.method == method]
         out[method] = {}
-        for split in ["v", "i", "r", "other", "all"]:
+        for split in [*SPLITS, "other", "all"]:
             sub = rs if split == "all" else [r for r in rs if r.split == split]
             if not sub:
                 continue

@@ -39,12 +39,13 @@ from ..data.dataset import list_images
 from ..data.split import HELD_OUT_FILE, split_files, write_file_list
 from ..data.homographic import blur_and_noise
 from ..io import read_image, write_rgb
+from .homography import SPLITS
 
 __all__ = ["make_validation_set", "viewpoint_homography", "illumination_change", "rotation_homography",
            "FAMILIES"]
 
-#: Sequence families of :func:`make_validation_set`: name -> sequence-name prefix.
-FAMILIES: dict[str, str] = {"viewpoint": "v", "illumination": "i", "rotation": "r"}
+#: Sequence families of :func:`make_validation_set`: name -> sequence-name prefix (the splits of ``bench homography``).
+FAMILIES: dict[str, str] = {name: prefix for prefix, name in SPLITS.items()}
 
 #: difficulty of target k (2..6) in (0, 1]
 _DIFFICULTY = {k: (k - 1) / 5.0 for k in range(2, 7)}

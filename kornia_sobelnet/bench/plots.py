@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .homography import SPLITS
+
 __all__ = ["plot_mma", "plot_speed_accuracy", "plot_training_log", "plot_sfm_models"]
 
 
@@ -23,9 +25,9 @@ def plot_mma(summary: dict, path: Path) -> list[Path]:
     plt = _plt()
     if plt is None:
         return []
-    splits = [s for s in ("v", "i", "r", "other", "all") if any(s in v for v in summary.values())]
+    splits = [s for s in (*SPLITS, "other", "all") if any(s in v for v in summary.values())]
     fig, axes = plt.subplots(1, len(splits), figsize=(4.2 * len(splits), 3.6), squeeze=False)
-    names = {"v": "viewpoint", "i": "illumination", "r": "rotation", "other": "other", "all": "all"}
+    names = {**SPLITS, "other": "other", "all": "all"}
     for ax, split in zip(axes[0], splits):
         for method, by in summary.items():
             if split in by:
