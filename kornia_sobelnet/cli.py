@@ -3,10 +3,12 @@ r"""The ``kornia-sobelnet`` command: ``demo``, ``match``, ``extract``, ``export`
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
 import os
 import shlex
+import signal
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -129,108 +131,148 @@ def cmd_demo(args: argparse.Namespace) -> dict:
     return cmd_match(args, feat)
 
 
-def _extract_jobs(args_paths: list[str], out: Path) -> tuple[list[tuple[Path, Path]], list[str]]:
-    """(image, output .npz) pairs whose outputs mirror the inputs' relative paths: ``DIR/a/1.jpg`` given as ``DIR``
-    goes to ``OUT/DIR/a/1.npz``, a file argument to ``OUT/<name>.npz``; a name that would still collide gets
-    ``_2``, ``_3``... Also the arguments that do not exist."""
-    from .io import IMAGE_SUFFIXES
-
-    jobs, missing, taken = [], [], set()
-
-    def add(src: Path, rel: Path) -> None:
-        dst = out / rel.with_suffix(".npz")
-        k = 2
-        while dst in taken:
-            dst = out / rel.with_name(f"{rel.stem}_{k}.npz")
-            k += 1
-        taken.add(dst)
-        jobs.append((src, dst))
-
-    for arg in args_paths:
-        p = Path(arg)
-        if p.is_dir():
-            base = Path(p.resolve().name or "root")
-            for q in sorted(q for q in p.rglob("*") if q.is_file() and q.suffix.lower() in IMAGE_SUFFIXES):
-                add(q, base / q.relative_to(p))
-        elif p.is_file():
-            add(p, Path(p.name))
-        else:
-            missing.append(arg)
-    return jobs, missing
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a job scheduler's stop, ``kill``), raised where the program is, so files are closed cleanly."""
 
 
-def _save_npz_atomic(path: Path, **arrays: np.ndarray) -> None:
-    """Write ``path`` through a temporary file in the same folder and a rename: never a half-written .npz."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """Within: SIGTERM raises :class:`Terminated` (in the main thread; elsewhere nothing changes)."""
+    def stop(signum, frame):
+        raise Terminated()
+
     try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        old = signal.signal(signal.SIGTERM, stop)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _shard_suffix(shard) -> str:
+    return "" if shard is None else f".shard-{shard[0]}-of-{shard[1]}"
 
 
 def cmd_extract(args: argparse.Namespace) -> int:
-    import json
-
-    from tqdm import tqdm
-
-    from .io import read_image
+    from .collection import NpzFeatureWriter, extract_collection, extraction_settings, find_images, shard_jobs
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file: give a folder")
-    h5_path = out / "features.h5"
-    if args.format == "h5":
+    if args.workers < 0:
+        raise ValueError(f"--workers must be 0 or more, got {args.workers}")
+    if args.format == "h5" or args.engine == "ray":
         require_extra("h5py", "sfm", "extract --format h5")
-        if h5_path.exists() and not args.overwrite:
-            raise ValueError(f"{h5_path} exists: choose another --out or pass --overwrite to replace it")
-    jobs, missing = _extract_jobs(args.paths, out)
+    if args.engine == "ray":
+        require_extra("ray", "distributed", "extract --engine ray")
+        if args.format != "h5" or args.shard is not None:
+            raise ValueError("--engine ray writes OUT/features.h5: use it with --format h5 and without --shard")
+    jobs, missing = find_images(args.paths)
     if missing and args.fail_fast:
         raise FileNotFoundError(f"{missing[0]} does not exist")
     if not jobs:
         raise FileNotFoundError("no images found" + (f" ({', '.join(missing)} do not exist)" if missing else ""))
+    jobs = shard_jobs(jobs, args.shard)
     feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,
                          desnet_precision=args.desnet_precision, image_scales=args.image_scales,
                          upright=args.upright)
+    settings = extraction_settings(feat)
+    suffix = _shard_suffix(args.shard)
     failures = [(m, "does not exist") for m in missing]
-    index, h5_features = {}, {}
-    for src, dst in tqdm(jobs, desc="extract", unit="img", disable=len(jobs) < 2):
-        try:
-            f = feat.extract(read_image(src).permute(1, 2, 0).numpy())
-        except (ValueError, TypeError, OSError) as e:
-            if args.fail_fast:
-                raise
-            failures.append((str(src), str(e)))
-            continue
-        arrays = {k: f[k].cpu().numpy() for k in ("keypoints", "scores", "descriptors", "image_size", "orientations")
-                  if k in f}  # orientations: --upright false
-        if args.format == "h5":  # hloc's layout; the image's name is its mirrored path with its own suffix
-            name = dst.relative_to(out).with_suffix(src.suffix).as_posix()
-            h5_features[name] = arrays
-            index[str(src)] = name
-        else:
-            _save_npz_atomic(dst, **arrays)
-            index[str(src)] = str(dst.relative_to(out))
-    if h5_features:
-        from .interop import write_features_h5
+    if args.format == "h5":
+        from .collection import open_feature_writer
 
-        out.mkdir(parents=True, exist_ok=True)
-        write_features_h5(h5_path, h5_features, overwrite=args.overwrite)
-    if index:
-        index_path = out / "index.json"
-        old = json.loads(index_path.read_text()) if index_path.is_file() and args.format == "npz" else {}
-        index_path.write_text(json.dumps({**old, **index}, indent=1))
-    what = f"{len(index)} images to {h5_path}" if args.format == "h5" else f"{len(index)} .npz files to {out}"
-    print(f"wrote {what} (index: {out / 'index.json'})")
+        # the Ray driver only merges shards: it writes in this process; the local engine in a writer process
+        # --workers 0 is the plain loop: decode, extract and write in turn, in this process
+        writer = open_feature_writer(out / f"features{suffix}.h5", settings, overwrite=args.overwrite,
+                                     background=False if args.engine == "ray" or args.workers == 0 else None)
+    else:
+        writer = NpzFeatureWriter(out, settings, jobs, overwrite=args.overwrite)
+    if writer.partial:
+        print(f"{len(writer.partial)} image(s) cut short in {writer.path} by an earlier run: redoing them")
+    n_done = sum(j.name in writer.done for j in jobs)
+    if n_done:
+        where = writer.path if args.format == "h5" else out
+        print(f"skipping {n_done} of {len(jobs)} images already complete in {where} (--overwrite redoes them)")
+    report = None
+    try:
+        with sigterm_as_interrupt(), writer:
+            if args.engine == "ray":
+                from .distributed import extract_with_ray
+
+                report = extract_with_ray(args, jobs, writer, settings)
+            else:
+                from .collection import ExtractionReport
+
+                report = ExtractionReport()
+                extract_collection(feat, jobs, writer, workers=args.workers, progress=not args.no_progress,
+                                   fail_fast=args.fail_fast, report=report)
+    finally:  # also when stopped: the index of what is complete, and what happened
+        index_path = out / f"index{suffix}.json"
+        if writer.done:
+            rel = {j.name: j.name if args.format == "h5" else writer.paths[j.name] for j in jobs}
+            old = json.loads(index_path.read_text()) if index_path.is_file() and not args.overwrite else {}
+            index = {**old, **{str(j.path): rel[j.name] for j in jobs if j.name in writer.done}}
+            index_path.write_text(json.dumps(index, indent=1))
+        if report is not None:
+            rate = f" ({report.images_per_second:.1f} images/s)" if report.written else ""
+            where = writer.path if args.format == "h5" else f"{out} (.npz)"
+            print(f"wrote {len(report.written)} images to {where}{rate}; {len(writer.done)} complete in all "
+                  f"(index: {index_path})")
+    failures += report.failures
     if failures:
         print(f"{len(failures)} input(s) failed:", file=sys.stderr)
         for src, why in failures:
             print(f"  {src}: {why}", file=sys.stderr)
         return 1
     return 0
+
+
+def cmd_merge_features(args: argparse.Namespace) -> int:
+    from .interop import merge_features_h5
+
+    require_extra("h5py", "sfm", "merge-features")
+    merge_features_h5(args.shards, args.out, overwrite=args.overwrite)
+    return 0
+
+
+def cmd_match_pairs(args: argparse.Namespace) -> int:
+    from .sfm import match_pairs, read_pairs
+
+    require_extra("h5py", "sfm", "match-pairs")
+    stats = match_pairs(args.features, read_pairs(args.pairs), args.out, ratio=args.ratio, overwrite=args.overwrite,
+                        progress=not args.no_progress)
+    print(f"wrote {args.out}: {stats['matched']} pairs matched ({stats['matches']} matches)"
+          + (f", {stats['skipped']} already there" if stats["skipped"] else ""))
+    return 0
+
+
+def cmd_reconstruct(args: argparse.Namespace) -> int:
+    from .sfm import reconstruct_images, summary_table
+
+    require_extra("pycolmap", "sfm", "reconstruct (COLMAP verification and mapping)")
+    if not Path(args.images).is_dir():
+        raise NotADirectoryError(f"{args.images} is not a folder of photos")
+    feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,
+                         desnet_precision=args.desnet_precision, image_scales=args.image_scales,
+                         upright=args.upright)
+    if not args.verbose:  # COLMAP's INFO lines (hundreds per run) off; its warnings stay
+        import pycolmap
+
+        pycolmap.logging.minloglevel = max(int(pycolmap.logging.minloglevel), 1)
+    t0 = time.perf_counter()
+    with sigterm_as_interrupt():
+        s = reconstruct_images(feat, args.images, args.out, pairs=args.pairs, max_exhaustive=args.max_exhaustive,
+                               sequential=args.sequential, camera=args.camera, threads=args.threads,
+                               workers=args.workers, overwrite=args.overwrite, progress=not args.no_progress)
+    print(summary_table(s))
+    out = Path(args.out)
+    print(f"wrote {out / s['model'] if s['model'] else 'no model'}, {out / 'summary.md'}"
+          + (f", {out / 'model.png'}" if s["model"] else "") + f" in {time.perf_counter() - t0:.0f} s")
+    return 0 if s["registered"] else 1
 
 
 def cmd_export(args: argparse.Namespace) -> None:
@@ -243,7 +285,23 @@ def cmd_export(args: argparse.Namespace) -> None:
         print(f"wrote {p}")
 
 
+def shard_arg_type(text: str) -> tuple[int, int]:
+    from .collection import shard_arg
+
+    try:
+        return shard_arg(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+#: oneDNN's cache of convolution primitives, one set per input shape (default 1024 sets): over a collection of
+#: photos of many sizes it held hundreds of MB (docs/collections.md); a program's setting, made by the command
+#: line only (never by the library), where the user has not set it
+ONEDNN_CACHE_CAPACITY = "16"
+
+
 def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("ONEDNN_PRIMITIVE_CACHE_CAPACITY", ONEDNN_CACHE_CAPACITY)
     parser = argparse.ArgumentParser(prog="kornia-sobelnet", description=__doc__)
     sub = parser.add_subparsers(dest="cmd", required=True)
 
@@ -265,18 +323,72 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--gt-homography", default=None, help="3x3 text file: report the corner error of the fit")
     p.set_defaults(func=cmd_match)
 
-    p = sub.add_parser("extract", help="write one .npz per image (keypoints, scores, descriptors, image_size) or "
-                                       "one hloc-layout features.h5")
-    p.add_argument("paths", nargs="+", help="images or folders (searched recursively)")
-    p.add_argument("--out", required=True, help="output folder: outputs mirror the inputs' relative paths, "
-                                                 "index.json maps each image to its .npz")
+    p = sub.add_parser("extract", help="features of images or folders of photos: one .npz per image or one "
+                                       "hloc-layout features.h5, written as they are computed, resumable")
+    p.add_argument("paths", nargs="+", help="images or folders (searched recursively); an image is named by its "
+                                            "path relative to the folder given (hloc's image_dir rule)")
+    p.add_argument("--out", required=True, help="output folder: OUT/features.h5 or one .npz per image (named as the "
+                                                 "images, .npz for their suffix); index.json maps each file given "
+                                                 "to its name")
     p.add_argument("--fail-fast", action="store_true", help="stop at the first unreadable image (default: go on, "
                                                             "list the failures at the end, exit 1)")
     p.add_argument("--format", choices=["npz", "h5"], default="npz",
                    help="npz: one file per image; h5: OUT/features.h5 in hloc's layout (needs the [sfm] extra)")
-    p.add_argument("--overwrite", action="store_true", help="with --format h5: replace an existing features.h5")
+    p.add_argument("--overwrite", action="store_true",
+                   help="redo every image (default: a run started again skips the images already complete in OUT)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="threads that decode images ahead of the network, and features.h5 written by a writer "
+                        "process (flat memory); 0: the plain loop, all in this process (memory grows with the "
+                        "C heap's fragmentation: docs/collections.md); with --engine ray: Ray workers, one model "
+                        "each (default: 1)")
+    p.add_argument("--shard", type=shard_arg_type, default=None, metavar="K/N",
+                   help="only shard K of N (every N-th image by name; for job arrays), written to "
+                        "OUT/features.shard-K-of-N.h5 (merge them with merge-features)")
+    p.add_argument("--engine", choices=["local", "ray"], default="local",
+                   help="ray: Ray Data workers on a Ray cluster (the [distributed] extra), one shard per block, "
+                        "merged into OUT/features.h5")
+    p.add_argument("--ray-address", default=None,
+                   help="with --engine ray: the cluster to join (e.g. auto); default: start a local one")
+    p.add_argument("--ray-batch", type=int, default=16, help="with --engine ray: images per Ray block (one shard each)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_common(p)
     p.set_defaults(func=cmd_extract)
+
+    p = sub.add_parser("merge-features", help="merge features.h5 shards (extract --shard K/N) into one file")
+    p.add_argument("shards", nargs="+", help="features files to merge (same settings)")
+    p.add_argument("--out", required=True, help="the merged features.h5 (images already in it are kept)")
+    p.add_argument("--overwrite", action="store_true", help="start --out afresh")
+    p.set_defaults(func=cmd_merge_features)
+
+    p = sub.add_parser("match-pairs", help="match the pairs of an hloc pairs.txt from a features.h5 into an hloc "
+                                           "matches.h5 (mutual nearest neighbours + ratio test)")
+    p.add_argument("features", help="features.h5 (kornia-sobelnet extract --format h5, or hloc's)")
+    p.add_argument("pairs", help="pairs.txt: 'name0 name1' per line, names as in the features file")
+    p.add_argument("--out", required=True, help="matches.h5 (pairs already in it are skipped)")
+    p.add_argument("--ratio", type=float, default=0.9, help="Lowe's ratio (default 0.9)")
+    p.add_argument("--overwrite", action="store_true", help="start --out afresh")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_match_pairs)
+
+    p = sub.add_parser("reconstruct", help="photos to a sparse COLMAP model: extract, pairs, match, verify, map "
+                                           "(pycolmap; the [sfm] extra)")
+    p.add_argument("images", help="folder of photos")
+    p.add_argument("--out", required=True, help="output folder: features.h5, pairs.txt, matches.h5, database.db, "
+                                                 "sparse/N (COLMAP models), summary.md / .json, model.png")
+    p.add_argument("--pairs", default=None, help="an hloc pairs.txt to match (retrieval, covisibility...); "
+                                                 "default: every pair up to --max-exhaustive photos")
+    p.add_argument("--sequential", type=int, default=None, metavar="N",
+                   help="match each photo with the next N in name order (video, a walk)")
+    p.add_argument("--max-exhaustive", type=int, default=200, help="most photos matched pair by pair (default 200)")
+    p.add_argument("--camera", choices=["auto", "single", "per-image"], default="auto",
+                   help="one camera for all photos, one per photo, or auto: single when all have one size")
+    p.add_argument("--threads", type=int, default=2, help="COLMAP's mapping threads (default 2)")
+    p.add_argument("--workers", type=int, default=1, help="threads that decode photos ahead of the network")
+    p.add_argument("--overwrite", action="store_true", help="redo features and matches already in --out")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--verbose", action="store_true", help="COLMAP's own log lines too")
+    _add_common(p)
+    p.set_defaults(func=cmd_reconstruct)
 
     p = sub.add_parser("export", help="export the networks (onnx) for deployment")
     p.add_argument("format", choices=["onnx"])
@@ -296,9 +408,9 @@ def main(argv: list[str] | None = None) -> int:
     args.command = "kornia-sobelnet " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
     try:
         rc = args.func(args)
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as e:
+        print("terminated" if isinstance(e, Terminated) else "interrupted", file=sys.stderr)
+        return 143 if isinstance(e, Terminated) else 130
     except BAD_INPUT as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

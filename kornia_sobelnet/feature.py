@@ -285,6 +285,7 @@ class SobelNetDesNet(LocalFeature):
         if warm:
             warm_malloc()
         self.pretrained = bool(pretrained)
+        self.config = config
 
     @property
     def sobelnet(self) -> SobelNet:

@@ -25,8 +25,9 @@ import numpy as np
 
 from .errors import require_extra
 
-__all__ = ["names_to_pair", "write_features_h5", "read_features_h5", "write_matches_h5", "read_matches_h5",
-           "CameraPrior", "write_colmap_database", "read_colmap_keypoints", "read_colmap_matches"]
+__all__ = ["names_to_pair", "write_feature_group", "write_features_h5", "read_features_h5", "H5FeatureWriter",
+           "merge_features_h5", "read_settings_h5", "settings_mismatch", "feature_names_h5", "write_matches_h5",
+           "read_matches_h5", "CameraPrior", "write_colmap_database", "read_colmap_keypoints", "read_colmap_matches"]
 
 #: COLMAP's pixel convention minus ours (see the module docstring).
 COLMAP_OFFSET = 0.5
@@ -56,11 +57,36 @@ def _check_new(path: Path, overwrite: bool) -> None:
         raise IsADirectoryError(f"{path} is a folder, not a file")
 
 
+def write_feature_group(f, name: str, feat: Mapping) -> None:
+    """One image's features as the group ``name`` of the open h5py file ``f`` (layout in the module docstring).
+
+    ``image_size`` is written last (a zero-size one when the features have none): a group that has it is
+    complete, one without it was cut short (:class:`H5FeatureWriter` redoes it)."""
+    kp = _np(feat["keypoints"]).astype(np.float32)
+    desc = _np(feat["descriptors"])
+    if kp.ndim != 2 or kp.shape[1] != 2 or desc.ndim != 2 or desc.shape[0] != kp.shape[0]:
+        raise ValueError(f"{name}: keypoints must be (N, 2) and descriptors (N, D), got {kp.shape} and "
+                         f"{desc.shape}")
+    if name in f:
+        del f[name]
+    g = f.create_group(name)
+    g.create_dataset("keypoints", data=kp)
+    desc = desc if desc.dtype == np.uint8 else desc.astype(np.float32, copy=False)
+    g.create_dataset("descriptors", data=np.ascontiguousarray(desc.T))  # hloc's (D, N)
+    scores = feat.get("scores")
+    g.create_dataset("scores", data=(np.ones(len(kp)) if scores is None else _np(scores)).astype(np.float32))
+    if feat.get("orientations") is not None:  # degrees, kornia's LAF convention (upright=False)
+        g.create_dataset("orientations", data=_np(feat["orientations"]).astype(np.float32))
+    size = feat.get("image_size")
+    g.create_dataset("image_size", data=(np.zeros(0) if size is None else _np(size)).astype(np.int64))
+
+
 def write_features_h5(path: str | Path, features: Mapping[str, Mapping], overwrite: bool = False) -> Path:
     """Write ``{image name: extract() output}`` into an hloc features file (layout in the module docstring).
 
     Each value needs ``keypoints`` (N, 2), ``descriptors`` (N, D) and may have ``scores`` (N,) and ``image_size``
     (W, H); tensors or arrays. Written to a temporary file and renamed: a failure leaves no half-written file.
+    For many images, one at a time as they are computed: :class:`H5FeatureWriter`.
     """
     h5py = _extra("h5py", "HDF5 feature files")
     path = Path(path)
@@ -68,22 +94,183 @@ def write_features_h5(path: str | Path, features: Mapping[str, Mapping], overwri
     tmp = path.with_name(path.name + ".part")
     with h5py.File(tmp, "w") as f:
         for name, feat in features.items():
-            kp = _np(feat["keypoints"]).astype(np.float32)
-            desc = _np(feat["descriptors"])
-            if kp.ndim != 2 or kp.shape[1] != 2 or desc.ndim != 2 or desc.shape[0] != kp.shape[0]:
-                raise ValueError(f"{name}: keypoints must be (N, 2) and descriptors (N, D), got {kp.shape} and "
-                                 f"{desc.shape}")
-            g = f.create_group(name)
-            g.create_dataset("keypoints", data=kp)
-            g.create_dataset("descriptors", data=(desc.astype(np.float32) if desc.dtype != np.uint8 else desc).T)
-            scores = feat.get("scores")
-            g.create_dataset("scores", data=(np.ones(len(kp)) if scores is None else _np(scores)).astype(np.float32))
-            if feat.get("image_size") is not None:
-                g.create_dataset("image_size", data=_np(feat["image_size"]).astype(np.int64))
-            if feat.get("orientations") is not None:  # degrees, kornia's LAF convention (upright=False)
-                g.create_dataset("orientations", data=_np(feat["orientations"]).astype(np.float32))
+            write_feature_group(f, name, feat)
     tmp.replace(path)
     return path
+
+
+#: the root attribute of a features file that records how its features were computed (JSON)
+SETTINGS_ATTR = "kornia_sobelnet_settings"
+
+
+def feature_names_h5(f) -> tuple[list[str], list[str]]:
+    """(complete, cut short) image names of an open features file: every group that holds ``keypoints``, complete
+    where it also holds ``image_size`` (written last by :func:`write_feature_group`)."""
+    done, partial = [], []
+
+    def visit(name, obj):
+        if hasattr(obj, "keys") and "keypoints" in obj:
+            (done if "image_size" in obj else partial).append(name)
+
+    f.visititems(visit)
+    return done, partial
+
+
+def read_settings_h5(path: str | Path) -> dict | None:
+    """The settings recorded in a features file by :class:`H5FeatureWriter` (None: none recorded)."""
+    import json
+
+    h5py = _extra("h5py", "HDF5 feature files")
+    with h5py.File(path, "r") as f:
+        raw = f.attrs.get(SETTINGS_ATTR)
+    return None if raw is None else json.loads(raw)
+
+
+def settings_mismatch(have: dict | None, want: dict) -> str | None:
+    """None when two settings records agree, else a sentence naming the first keys that differ."""
+    if have is None:
+        return "it records no kornia-sobelnet settings"
+    diff = [k for k in sorted(set(have) | set(want)) if have.get(k) != want.get(k)]
+    if not diff:
+        return None
+    return "it was written with " + ", ".join(f"{k}={have.get(k)!r} (now {want.get(k)!r})" for k in diff[:4])
+
+
+class H5FeatureWriter:
+    """An hloc features file written one image at a time, for collections of any size.
+
+    Each :meth:`write` adds one group and flushes the file, so memory stays flat in the number of images and a
+    run that is stopped (Ctrl-C, SIGTERM: the file is closed cleanly) leaves every completed image readable.
+    Opening an existing file resumes it: :attr:`done` holds its complete images, a group that was cut short is
+    redone, and its recorded ``settings`` must equal these (else a ValueError naming what differs: features of
+    two different extractors never mix in one file). ``overwrite=True`` starts the file afresh.
+
+    Example:
+        >>> import tempfile, numpy as np
+        >>> path = tempfile.mkdtemp() + "/features.h5"
+        >>> with H5FeatureWriter(path, {"max_keypoints": 2}) as w:
+        ...     w.write("a.jpg", {"keypoints": np.zeros((2, 2)), "descriptors": np.ones((2, 4)),
+        ...                       "image_size": np.array([64, 48])})
+        >>> with H5FeatureWriter(path, {"max_keypoints": 2}) as w:
+        ...     sorted(w.done)
+        ['a.jpg']
+    """
+
+    def __init__(self, path: str | Path, settings: Mapping, overwrite: bool = False) -> None:
+        import json
+
+        h5py = _extra("h5py", "HDF5 feature files")
+        self.path = Path(path)
+        self.settings = dict(settings)
+        if self.path.is_dir():
+            raise IsADirectoryError(f"{self.path} is a folder, not a file")
+        if overwrite:
+            self.path.unlink(missing_ok=True)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self._f = h5py.File(self.path, "a")
+        except OSError as e:
+            raise ValueError(f"{self.path} is not a readable HDF5 file ({e}): pass --overwrite to replace it") from None
+        _small_metadata_cache(self._f)
+        done, partial = feature_names_h5(self._f)
+        if done or partial:
+            raw = self._f.attrs.get(SETTINGS_ATTR)
+            why = settings_mismatch(None if raw is None else json.loads(raw), self.settings)
+            if why:
+                self._f.close()
+                raise ValueError(f"{self.path} holds features of other settings: {why}; pass --overwrite to "
+                                 f"replace it or choose another --out")
+        self._f.attrs[SETTINGS_ATTR] = json.dumps(self.settings, sort_keys=True)
+        self.done: set[str] = set(done)
+        self.partial: list[str] = partial
+
+    def write(self, name: str, features: Mapping) -> None:
+        """Add (or replace) one image's features and flush them to disk."""
+        write_feature_group(self._f, name, features)
+        self._f.flush()
+        self.done.add(name)
+
+    def copy_from(self, src, name: str) -> None:
+        """Copy the group ``name`` of another open features file (:func:`merge_features_h5`)."""
+        if name in self._f:
+            del self._f[name]
+        parent = name.rpartition("/")[0]
+        src.copy(src[name], self._f.require_group(parent) if parent else self._f, name=name.rpartition("/")[2])
+        self.done.add(name)
+
+    def flush(self) -> None:
+        self._f.flush()
+
+    def close(self) -> None:
+        if self._f.id.valid:
+            self._f.close()
+
+    def __enter__(self) -> H5FeatureWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _small_metadata_cache(f, size: int = 1 << 20) -> None:
+    """Cap HDF5's metadata cache of ``f`` at ``size`` bytes (its default grows to tens of MB over the first
+    thousand groups): its allocations, interleaved with each image's short-lived buffers, held that much and more
+    of the C heap resident (``docs/collections.md``)."""
+    c = f.id.get_mdc_config()
+    c.set_initial_size, c.initial_size, c.min_size, c.max_size = True, size, size // 2, size
+    c.incr_mode = c.decr_mode = c.flash_incr_mode = 0  # fixed size: no adaptive resizing
+    f.id.set_mdc_config(c)
+
+
+def merge_features_h5(shards: list[str | Path], out: str | Path, overwrite: bool = False, say=print) -> dict:
+    """Merge features files (``extract --shard K/N``, Ray blocks) into ``out``, which may already hold images.
+
+    All files must record the same settings (the first shard's, or ``out``'s); an image in two shards must have
+    equal features (else a ValueError naming it); images cut short in a shard are left out and counted.
+    Returns ``{"added", "already", "cut_short"}`` counts.
+    """
+    import json
+
+    h5py = _extra("h5py", "HDF5 feature files")
+    shards = [Path(s) for s in shards]
+    if not shards:
+        raise ValueError("merge-features needs at least one shard file")
+    for s in shards:
+        if not s.is_file():
+            raise FileNotFoundError(f"shard file not found: {s}")
+        if s.resolve() == Path(out).resolve():
+            raise ValueError(f"{s} is the output file itself")
+    settings = read_settings_h5(shards[0])
+    if settings is None:
+        raise ValueError(f"{shards[0]} records no kornia-sobelnet settings: not written by extract")
+    counts = {"added": 0, "already": 0, "cut_short": 0}
+    with H5FeatureWriter(out, settings, overwrite=overwrite) as w:
+        origin = {n: out for n in w.done}
+        for s in shards:
+            with h5py.File(s, "r") as f:
+                raw = f.attrs.get(SETTINGS_ATTR)
+                why = settings_mismatch(None if raw is None else json.loads(raw), settings)
+                if why:
+                    raise ValueError(f"{s} cannot be merged with {shards[0]}: {why}")
+                done, partial = feature_names_h5(f)
+                counts["cut_short"] += len(partial)
+                for name in done:
+                    if name in w.done:
+                        if not _same_group(f[name], w._f[name]):
+                            raise ValueError(f"{name} is in {origin[name]} and in {s} with different features")
+                        counts["already"] += 1
+                        continue
+                    w.copy_from(f, name)
+                    origin[name] = s
+                    counts["added"] += 1
+            w.flush()
+    say(f"merged {len(shards)} file(s) into {out}: {counts['added']} images added, {counts['already']} already "
+        f"there" + (f", {counts['cut_short']} cut short left out" if counts["cut_short"] else ""))
+    return counts
+
+
+def _same_group(a, b) -> bool:
+    return sorted(a.keys()) == sorted(b.keys()) and all(np.array_equal(a[k][()], b[k][()]) for k in a.keys())
 
 
 def read_features_h5(path: str | Path, name: str) -> dict[str, np.ndarray]:

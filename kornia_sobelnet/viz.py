@@ -2,9 +2,10 @@ r"""Pictures of matches, drawn with torch only (no plotting dependency)."""
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
-__all__ = ["draw_matches"]
+__all__ = ["draw_matches", "draw_sparse_model"]
 
 
 def _line(canvas: torch.Tensor, p0: torch.Tensor, p1: torch.Tensor, color: torch.Tensor) -> None:
@@ -39,4 +40,54 @@ def draw_matches(img0: torch.Tensor, img1: torch.Tensor, kp0: torch.Tensor, kp1:
     off = torch.tensor([float(w0), 0.0])
     for i in order.tolist():
         _line(canvas, kp0[i].float().cpu(), kp1[i].float().cpu() + off, green if bool(inliers[i]) else red)
+    return canvas
+
+
+def draw_sparse_model(points: np.ndarray, poses: dict, size: int = 800) -> torch.Tensor:
+    """Top view (3, size, size) of a sparse model: points grey, camera centres red with their viewing direction.
+
+    "Top" is along the cameras' mean up axis (their image y axes point down), so a scene taken by upright
+    cameras looks as a map of it would. ``points`` (P, 3); ``poses`` name -> (R world->camera, centre).
+    """
+    canvas = torch.ones(3, size, size)
+    if not poses:
+        return canvas
+    rs = np.stack([r for r, _ in poses.values()])
+    cs = np.stack([c for _, c in poses.values()])
+    up = -rs[:, 1].mean(0)
+    up /= np.linalg.norm(up) + 1e-12
+    fwd = rs[:, 2].mean(0)
+    fwd -= up * (fwd @ up)
+    fwd /= np.linalg.norm(fwd) + 1e-12
+    side = np.cross(fwd, up)
+    basis = np.stack([side, fwd])  # x right, y away from the cameras (up in the picture)
+    p2 = (points - cs.mean(0)) @ basis.T if len(points) else np.zeros((0, 2))
+    c2 = (cs - cs.mean(0)) @ basis.T
+    every = np.concatenate([p2, c2])
+    lo, hi = (np.percentile(every, 2, axis=0), np.percentile(every, 98, axis=0)) if len(p2) > 50 else \
+        (every.min(0), every.max(0))
+    lo, hi = np.minimum(lo, c2.min(0)), np.maximum(hi, c2.max(0))
+    scale = 0.9 * size / max(float((hi - lo).max()), 1e-9)
+    mid = (lo + hi) / 2
+
+    def px(q: np.ndarray) -> torch.Tensor:
+        xy = (q - mid) * scale
+        return torch.from_numpy(np.stack([size / 2 + xy[:, 0], size / 2 - xy[:, 1]], 1)).float()
+
+    if len(p2):
+        pp = px(p2).round().long()
+        ok = (pp >= 0).all(1) & (pp < size).all(1)
+        pp = pp[ok]
+        canvas[:, pp[:, 1], pp[:, 0]] = torch.tensor([0.35, 0.35, 0.35])[:, None]
+    red = torch.tensor([0.85, 0.1, 0.1])
+    look = (rs[:, 2] @ basis.T)
+    look /= np.linalg.norm(look, axis=1, keepdims=True) + 1e-12
+    for c, d in zip(px(c2), look):
+        tip = c + torch.tensor([d[0], -d[1]], dtype=torch.float32) * size * 0.04
+        _line(canvas, c, tip, red)
+        for dx in range(-3, 4):
+            for dy in range(-3, 4):
+                x, y = int(c[0]) + dx, int(c[1]) + dy
+                if 0 <= x < size and 0 <= y < size:
+                    canvas[:, y, x] = red
     return canvas

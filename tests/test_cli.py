@@ -42,8 +42,9 @@ def test_extract_writes_npz(tmp_path):
     p0, p1, _ = sample_pair()
     assert main(["extract", str(p0), str(p1.parent / "photos"), "--out", str(tmp_path), "--max-keypoints", "100"]) == 0
     files = sorted(tmp_path.rglob("*.npz"))
-    assert len(files) == 6  # graffiti_1 + the five photos (under photos/, mirroring the folder argument)
-    assert len(list((tmp_path / "photos").glob("*.npz"))) == 5
+    assert len(files) == 6  # graffiti_1 + the five photos (named relative to the folder given, as hloc does)
+    assert sorted(f.name for f in tmp_path.glob("*.npz")) == ["astronaut.npz", "brick.npz", "chelsea.npz",
+                                                              "coffee.npz", "graffiti_1.npz", "rocket.npz"]
     d = np.load(tmp_path / "graffiti_1.npz")
     n = d["keypoints"].shape[0]
     assert 0 < n <= 100 and d["descriptors"].shape == (n, 128) and d["scores"].shape == (n,)
@@ -59,15 +60,18 @@ def test_extract_h5_is_hlocs_layout_and_equals_npz(tmp_path):
     assert main(["extract", *args, "--out", str(tmp_path / "n")]) == 0
     assert main(["extract", *args, "--out", str(tmp_path / "h"), "--format", "h5"]) == 0
     index = json.loads((tmp_path / "h" / "index.json").read_text())
-    assert sorted(index.values())[0] == "graffiti_1.jpg" and len(index) == 6
+    assert sorted(index.values()) == ["astronaut.jpg", "brick.jpg", "chelsea.jpg", "coffee.jpg", "graffiti_1.jpg",
+                                      "rocket.jpg"]
     for src, name in index.items():
         h5 = read_features_h5(tmp_path / "h" / "features.h5", name)
         npz = np.load(tmp_path / "n" / Path(name).with_suffix(".npz"))
         for key in ("keypoints", "scores", "descriptors", "image_size"):
             np.testing.assert_array_equal(h5[key], npz[key])
-    # never replaced without asking
-    assert main(["extract", *args, "--out", str(tmp_path / "h"), "--format", "h5"]) == 2  # bad input
-    assert main(["extract", *args, "--out", str(tmp_path / "h"), "--format", "h5", "--overwrite"]) == 0
+    # never replaced without asking: the same settings resume (nothing left to do), other settings are refused
+    assert main(["extract", *args, "--out", str(tmp_path / "h"), "--format", "h5"]) == 0
+    assert main(["extract", *args[:-1], "99", "--out", str(tmp_path / "h"), "--format", "h5"]) == 2  # bad input
+    assert main(["extract", *args[:-1], "99", "--out", str(tmp_path / "h"), "--format", "h5", "--overwrite"]) == 0
+    assert read_features_h5(tmp_path / "h" / "features.h5", "brick.jpg")["keypoints"].shape[0] <= 99
 
 
 @pytest.mark.parametrize("config", ["paper", "fast"])

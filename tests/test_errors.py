@@ -154,21 +154,22 @@ def _images(root, names):
         write_rgb(root / n, img)
 
 
-def test_extract_mirrors_inputs_and_never_overwrites(tmp_path, capsys):
+def test_extract_names_images_as_hloc_and_refuses_two_of_one_name(tmp_path, capsys):
     for top in ("x", "y", "z"):
         (tmp_path / top / "a").mkdir(parents=True)
         _images(tmp_path / top / "a", ["1.png"])
     out = tmp_path / "out"
+    assert main(["extract", str(tmp_path / "x"), "--out", str(out), "--max-keypoints", "30"]) == 0
+    assert "wrote 1 images" in capsys.readouterr().out
+    assert sorted(str(p.relative_to(out)) for p in out.rglob("*.npz")) == ["a/1.npz"]  # relative to the folder given
+    assert json.loads((out / "index.json").read_text()) == {str(tmp_path / "x" / "a" / "1.png"): "a/1.npz"}
+    # x/a/1.png and y/a/1.png would both be a/1.png: one clear error before any work, nothing written
     args = [str(tmp_path / t) for t in ("x", "y", "z")]
-    assert main(["extract", *args, "--out", str(out), "--max-keypoints", "30"]) == 0
-    assert "wrote 3 .npz files" in capsys.readouterr().out
-    assert sorted(str(p.relative_to(out)) for p in out.rglob("*.npz")) == ["x/a/1.npz", "y/a/1.npz", "z/a/1.npz"]
-    index = json.loads((out / "index.json").read_text())
-    assert sorted(index.values()) == ["x/a/1.npz", "y/a/1.npz", "z/a/1.npz"]
-    # the same file name given twice still gets two outputs
-    assert main(["extract", str(tmp_path / "x/a/1.png"), str(tmp_path / "y/a/1.png"), "--out", str(tmp_path / "o2"),
-                 "--max-keypoints", "30"]) == 0
-    assert sorted(p.name for p in (tmp_path / "o2").glob("*.npz")) == ["1.npz", "1_2.npz"]
+    assert main(["extract", *args, "--out", str(tmp_path / "o2"), "--max-keypoints", "30"]) == 2
+    assert "would both be named 'a/1.png'" in capsys.readouterr().err and not (tmp_path / "o2").exists()
+    assert main(["extract", str(tmp_path / "x/a/1.png"), str(tmp_path / "y/a/1.png"), "--out", str(tmp_path / "o3"),
+                 "--max-keypoints", "30"]) == 2
+    assert "would both be named '1.png'" in capsys.readouterr().err
 
 
 def test_extract_goes_on_after_a_bad_image_and_lists_it(tmp_path, capsys):
@@ -179,8 +180,9 @@ def test_extract_goes_on_after_a_bad_image_and_lists_it(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["extract", str(d), "--out", str(out), "--max-keypoints", "30"]) == 1
     captured = capsys.readouterr()
-    assert "wrote 2 .npz files" in captured.out and "1 input(s) failed" in captured.err and "b.png" in captured.err
-    assert sorted(p.name for p in (out / "imgs").iterdir()) == ["a.npz", "c.npz"]  # no temporary left behind
+    assert "wrote 2 images" in captured.out and "1 input(s) failed" in captured.err and "b.png" in captured.err
+    # no temporary left behind
+    assert sorted(p.name for p in out.iterdir()) == ["a.npz", "c.npz", "index.json", "settings.json"]
     assert main(["extract", str(d), "--out", str(tmp_path / "ff"), "--max-keypoints", "30", "--fail-fast"]) == 2
 
 

@@ -384,3 +384,20 @@ def test_training_refuses_a_held_out_photo(tmp_path):
     assert res.returncode == 2 and len(lines) == 1, res.stderr[-2000:]
     assert "held-out photo" in lines[0] and victim in lines[0] and "held.txt" in lines[0]
     assert not (out / "checkpoints").exists()
+
+
+def test_multi_node_ddp_composes(tmp_path, monkeypatch):
+    """The multi-node command of docs/training.md composes into a Lightning DDP trainer of nodes x devices
+    processes (launched on each node by torchrun or SLURM, which set the variables faked here for node 1)."""
+    from pytorch_lightning.strategies import DDPStrategy
+
+    for k, v in {"MASTER_ADDR": "127.0.0.1", "MASTER_PORT": "29500", "NODE_RANK": "1", "LOCAL_RANK": "0",
+                 "WORLD_SIZE": "4"}.items():
+        monkeypatch.setenv(k, v)
+    cfg = _compose(["stage=descriptor", "trainer=ddp", "trainer.num_nodes=2", "trainer.devices=2",
+                    f"paths.output_dir={tmp_path}"])
+    trainer = instantiate(cfg.trainer)
+    assert isinstance(trainer.strategy, DDPStrategy)
+    assert (trainer.num_nodes, trainer.num_devices, trainer.world_size) == (2, 2, 4)
+    assert trainer.node_rank == 1 and trainer.global_rank == 2
+    assert cfg.trainer.use_distributed_sampler is False  # EpochSampler shards by global rank itself

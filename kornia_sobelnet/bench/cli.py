@@ -193,6 +193,71 @@ def cmd_speed(args) -> None:
     print(f"wrote {_finish(args, 'speed', {'rows': [asdict(r) for r in rows]}, skipped)}")
 
 
+def cmd_throughput(args) -> None:
+    from dataclasses import asdict
+
+    from tqdm import tqdm
+
+    from .throughput import make_photo_folder, run_throughput, throughput_table
+
+    require_extra("h5py", "sfm", "bench throughput (features.h5)")
+    torch.set_num_threads(args.threads)
+    try:
+        import cv2
+
+        cv2.setNumThreads(args.threads)
+    except ImportError:
+        pass
+    w, h = (int(v) for v in args.size.lower().split("x"))
+    if args.folder:
+        folder = Path(args.folder)
+    else:
+        folder = Path(args.out) / f"throughput_photos_{w}x{h}_{args.count}"
+        make_photo_folder(args.photos, folder, args.count, (w, h))
+    workers = [int(v) for v in args.workers.split(",") if v.strip()]
+    extractors, skipped = _build(_methods(args.methods), args)
+    if args.ray:
+        require_extra("ray", "distributed", "bench throughput --ray")
+    with tqdm(total=args.rounds * (len(extractors) * (1 + len(workers)) + bool(args.ray)), desc="throughput",
+              unit="run",
+              disable=args.no_progress) as bar:
+        def step(msg):
+            bar.set_postfix_str(msg[-40:])
+            bar.update()
+
+        rows = run_throughput(extractors, folder, workers, rounds=args.rounds, progress=step,
+                              ray_workers=args.ray, args=args)
+    print(_header(args, "throughput"))
+    print(f"{rows[0].images} photos of {folder} (JPEG, {w}x{h} unless --folder); decode + extract + write "
+          f"features.h5, {args.max_keypoints} keypoints, NMS {args.nms_size} (ours); median of {args.rounds} "
+          f"alternating rounds")
+    print(markdown_table(*throughput_table(rows)))
+    print(f"wrote {_finish(args, 'throughput', {'folder': str(folder), 'rows': [asdict(r) for r in rows]}, skipped)}")
+
+
+def cmd_collection(args) -> None:
+    from .collection import run_collection
+
+    require_extra("h5py", "sfm", "bench collection (features.h5)")
+    if not Path("/proc/self/statm").exists():
+        raise ValueError("bench collection reads resident memory from /proc: Linux only")
+    res = run_collection(args.root, Path(args.out) / "collection_features", args.stop_after, args.interval,
+                         ["--max-keypoints", str(args.max_keypoints), "--nms-size", str(args.nms_size)])
+    print(_header(args, "collection"))
+    print(f"`{res['extract_command']}` over {res['total']} photos, SIGTERM after {args.stop_after:g} s, then the "
+          f"same command again; resident MB of the extracting process (main) and its writer process at 10 / 50 / "
+          f"90 % of each run's images")
+    header = ["run", "exit", "written", "skipped", "complete after", "cut short", "images/s", "main MB 10/50/90 %",
+              "main max MB", "writer MB 10/50/90 %"]
+    rows = []
+    for name, s in res["summary"]["extract"].items():
+        rows.append([name, s["returncode"], s["written"], s["skipped"], s["complete_after"], s["cut_short_after"],
+                     s["images_per_second"], " / ".join(str(s[f"rss_main_{p}"]) for p in (10, 50, 90)),
+                     s["rss_main_max"], " / ".join(str(s[f"rss_writer_{p}"]) for p in (10, 50, 90))])
+    print(markdown_table(header, rows))
+    print(f"wrote {_finish(args, 'collection', res, {})}")
+
+
 def cmd_sfm(args) -> None:
     require_extra("pycolmap", "sfm", "bench sfm (COLMAP verification and mapping)")
     require_extra("cv2", "bench", "bench sfm (SIFT, ORB)")
@@ -394,6 +459,30 @@ def add_bench_parser(sub) -> None:
     common(p, 5000, 3)
     p.add_argument("--max-angle", type=float, default=30.0, help="pairs with relative rotation up to this (deg)")
     p.set_defaults(func=cmd_multiview)
+
+    p = bench.add_parser("throughput", help="images/s over a folder of photos: decode + extract + write features.h5, "
+                                            "plain loop vs decode workers, against SIFT")
+    common(p, 2048, 5)
+    p.set_defaults(methods="sobelnet,sift")
+    p.add_argument("--photos", default="../shared/data/train",
+                   help="photos to cut the benchmark folder from (--count of them, --size each)")
+    p.add_argument("--folder", default=None, help="measure this folder of photos as it is instead")
+    p.add_argument("--count", type=int, default=200)
+    p.add_argument("--size", default="640x480", help="WxH of the cut photos")
+    p.add_argument("--workers", default="1,2", help="decode-thread counts to measure beside the plain loop")
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--ray", type=int, default=0, metavar="N", help="also extract --engine ray with N Ray workers")
+    p.set_defaults(func=cmd_throughput)
+
+    p = bench.add_parser("collection", help="extract --format h5 over a photo collection: stopped by SIGTERM, "
+                                            "resumed; images/s and resident memory")
+    p.add_argument("root", help="the photo folder (e.g. ../shared/data/train)")
+    p.add_argument("--stop-after", type=float, default=30.0, help="seconds before the SIGTERM")
+    p.add_argument("--interval", type=float, default=0.5, help="seconds between memory samples")
+    p.add_argument("--max-keypoints", type=int, default=2048)
+    p.add_argument("--nms-size", type=int, default=5)
+    p.add_argument("--out", default="bench_out", help="folder for collection.json and the features")
+    p.set_defaults(func=cmd_collection, methods="")
 
     p = bench.add_parser("speed", help="median / p90 time per image from an 8-bit image, MACs, peak memory")
     common(p, 2048, 5)

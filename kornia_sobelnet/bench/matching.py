@@ -6,6 +6,7 @@ import numpy as np
 import torch
 
 from ..metrics import mutual_nn_pairs
+from ..sfm import mutual_ratio_matches
 from .extractors import Features
 
 __all__ = ["descriptor_distances", "mutual_nn", "ratio_mnn", "ransac_homography", "find_homography", "to_np"]
@@ -31,14 +32,9 @@ def mutual_nn(f0: Features, f1: Features) -> torch.Tensor:
 
 
 def ratio_mnn(f0: Features, f1: Features, ratio: float = 0.9) -> torch.Tensor:
-    """Mutual nearest neighbours that also pass Lowe's ratio test (FM-Bench pipeline)."""
-    d = descriptor_distances(f0, f1)
-    pairs = mutual_nn_pairs(d)
-    if pairs.shape[0] == 0 or d.shape[1] < 2:
-        return pairs
-    two = d.topk(2, dim=1, largest=False).values
-    ok = two[pairs[:, 0], 0] <= ratio * two[pairs[:, 0], 1]
-    return pairs[ok]
+    """Mutual nearest neighbours that also pass Lowe's ratio test (FM-Bench pipeline;
+    :func:`kornia_sobelnet.sfm.mutual_ratio_matches`, the matcher of ``match-pairs`` and ``reconstruct``)."""
+    return mutual_ratio_matches(descriptor_distances(f0, f1), ratio)
 
 
 def ransac_homography(p0: torch.Tensor, p1: torch.Tensor, threshold: float = 3.0

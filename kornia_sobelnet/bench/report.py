@@ -18,7 +18,7 @@ from pathlib import Path
 __all__ = ["TABLES", "import_result", "render", "update_files", "REPORT_FILES"]
 
 #: the Markdown files (relative to the repository root) whose report blocks are generated
-REPORT_FILES = ("README.md", "docs/results.md")
+REPORT_FILES = ("README.md", "docs/results.md", "docs/collections.md")
 
 
 @dataclass(frozen=True)
@@ -72,12 +72,19 @@ def _value(data: dict, method: str, split: str, key: str) -> str:
         if s is None:
             return "-"
         v = s.get(key)
+    elif "@" in method:  # throughput: rows of (method, mode), the row's method is "method@mode"
+        name, mode = method.split("@", 1)
+        hits = [r for r in data["rows"] if r["method"] == name and r["mode"] == mode]
+        v = hits[0].get(key) if hits else None
+        return "-" if v is None else f"{v:.2f}" if key != "images" else f"{v}"
     else:  # speed: rows of (method, part, size)
         size, part, k = key.split(":")  # e.g. 640x480:extract:p90_ms
         hits = [r for r in data["rows"] if r["method"] == method and r["part"] == part and r["size"] == size]
         v = hits[0].get(k) if hits else None
     if v is None:
         return "-"
+    if isinstance(v, int) and not isinstance(v, bool):
+        return str(v)
     if key.endswith("ratio_to_sift"):
         return f"{v:.2f}"
     return f"{v:.0f}" if key in ("kpts", "corrs") else f"{v:.1f}"
@@ -251,6 +258,14 @@ _ROTATION_COLS = (
     Col("x SIFT", "640x480:extract:ratio_to_sift", source="rot_speed"),
 )
 
+_THROUGHPUT_ROWS = (("**default**, `extract` (1 decode thread + writer process)", "sobelnet@workers 1"),
+                    ("default, 2 decode threads", "sobelnet@workers 2"),
+                    ("default, plain loop (decode, extract, write in turn)", "sobelnet@plain loop"),
+                    ("default, `--engine ray --workers 2` (local Ray, 1 thread per worker)", "sobelnet@ray 2"),
+                    ("OpenCV RootSIFT, plain loop", "sift@plain loop"),
+                    ("OpenCV RootSIFT, 1 decode thread + writer process", "sift@workers 1"),
+                    ("OpenCV RootSIFT, 2 decode threads", "sift@workers 2"))
+
 TABLES: dict[str, Table] = {
     "readme": Table(
         _rows("val_homography{peers}", _OURS_AND_PEERS[:7]),
@@ -283,6 +298,25 @@ TABLES: dict[str, Table] = {
     "rotation_selection": Table(_rotation_snapshots, (
         Col("rotated %MMA@1 / @3 / H@3", "mma1/mma3/h3"), Col("rotated %M.S@5", "ms"),
         Col("upright val %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="{up}"))),
+    "throughput": Table(tuple(Row(label, "throughput", m) for label, m in _THROUGHPUT_ROWS),
+                        (Col("images/s", "images_per_second"), Col("x own plain loop", "x_plain_loop"),
+                         Col("time / SIFT plain loop", "time_vs_reference")), precision_col=False,
+                        note="200 photos cut from the training photos to 640x480 JPEG; each row reads, decodes, "
+                             "extracts and writes a fresh features.h5 (the file closed inside the time); 2048 "
+                             "keypoints, NMS 5 (ours); torch and OpenCV on 2 threads of a 2-core CPU; median of 3 "
+                             "alternating rounds."),
+    "collection": Table((Row("first run, stopped by SIGTERM", "collection", "extract", split="stopped"),
+                         Row("the same command again", "collection", "extract", split="resumed")),
+                        (Col("exit", "returncode"), Col("written / skipped", "written/skipped"),
+                         Col("complete / cut short in the file after", "complete_after/cut_short_after"),
+                         Col("images/s", "images_per_second"),
+                         Col("extracting process MB at 10 / 50 / 90 % (max)",
+                             "rss_main_10/rss_main_50/rss_main_90/rss_main_max"),
+                         Col("writer process MB at 10 / 50 / 90 %", "rss_writer_10/rss_writer_50/rss_writer_90")),
+                        precision_col=False,
+                        note="`kornia-sobelnet extract ../shared/data/train --format h5` (1 952 photos of 9 "
+                             "collections, 321-640 px high and 333-640 px wide), 2048 keypoints, NMS 5, the default "
+                             "`--workers 1`; resident memory read from /proc every 0.5 s."),
     "speed": Table(_rows("speed", _SPEED_ROWS), _SPEED, precision_col=True),
     "speed_load": Table(_rows("speed_load1", _SPEED_ROWS + _CONTROL_ROWS), _SPEED, precision_col=True,
                         note="One busy background process (`--load 1`)."),

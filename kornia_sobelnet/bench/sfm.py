@@ -27,6 +27,7 @@ import numpy as np
 
 from ..interop import CameraPrior, write_colmap_database
 from ..io import IMAGE_SUFFIXES, read_image_u8
+from ..sfm import ModelSummary, map_database, model_poses, model_summary, verify_database, write_pairs
 from .extractors import Extractor
 from .matching import ratio_mnn
 
@@ -48,18 +49,14 @@ class SceneImage:
         return None if self.R is None else -self.R.T @ self.t
 
 
-@dataclass
-class SfmResult:
+@dataclass(kw_only=True)
+class SfmResult(ModelSummary):
+    """A scene's reconstruction by one method: the model's :class:`~kornia_sobelnet.sfm.ModelSummary` and more."""
+
     method: str
     scene: str
     keypoints: int  # mean per image
     num_images: int
-    registered: int = 0
-    points: int = 0
-    observations: int = 0
-    track_length: float = 0.0
-    obs_per_image: float = 0.0
-    reproj_error: float = 0.0
     inlier_pairs: int = 0
     inlier_matches: int = 0
     raw_matches: int = 0
@@ -162,15 +159,10 @@ def _match_all(feats: dict, pairs: list[tuple[str, str]], progress) -> dict[tupl
     return out
 
 
-def _largest_model(models: dict):
-    return max(models.values(), key=lambda m: (m.num_reg_images(), m.num_points3D()), default=None)
-
-
 def reconstruct(extractor: Extractor, images: list[SceneImage], work: Path, scene: str, threads: int = 2,
                 progress=lambda: None, images_u8: dict | None = None, budget: int | None = None) -> SfmResult:
-    """Features, matches, COLMAP database, verification and mapping of one scene for one method (in ``work``)."""
-    import pycolmap
-
+    """Features, matches, COLMAP database, verification and mapping of one scene for one method (in ``work``),
+    through the pieces of ``kornia-sobelnet reconstruct`` (:mod:`kornia_sobelnet.sfm`)."""
     t0 = time.perf_counter()
     work.mkdir(parents=True, exist_ok=True)
     cache = images_u8 if images_u8 is not None else {}
@@ -182,47 +174,25 @@ def reconstruct(extractor: Extractor, images: list[SceneImage], work: Path, scen
     names = [im.name for im in images]
     pairs = list(itertools.combinations(names, 2))
     matches = _match_all(feats, pairs, progress)
-    res = SfmResult(extractor.name, scene, round(float(np.mean([feats[n].keypoints.shape[0] for n in names]))),
-                    len(images), raw_matches=int(sum(len(m) for m in matches.values())), budget=budget)
+    res = SfmResult(method=extractor.name, scene=scene,
+                    keypoints=round(float(np.mean([feats[n].keypoints.shape[0] for n in names]))),
+                    num_images=len(images), raw_matches=int(sum(len(m) for m in matches.values())), budget=budget)
     db_path = work / "database.db"
     cameras = {im.name: CameraPrior(im.size[0], im.size[1], im.K) for im in images}
     write_colmap_database(db_path, cameras, {n: feats[n].keypoints for n in names}, matches, single_camera=True,
                           overwrite=True)
-    (work / "pairs.txt").write_text("".join(f"{a} {b}\n" for a, b in pairs))
-    verify = pycolmap.TwoViewGeometryOptions()
-    verify.ransac.random_seed = 0
-    pycolmap.verify_matches(str(db_path), str(work / "pairs.txt"), verify)
-    db = pycolmap.Database.open(str(db_path))
+    write_pairs(work / "pairs.txt", pairs)
+    res.inlier_pairs, res.inlier_matches = verify_database(db_path, work / "pairs.txt")
     try:
-        _, inliers = db.read_two_view_geometry_num_inliers()
-        res.inlier_pairs = int(sum(1 for n in inliers if n > 0))
-        res.inlier_matches = int(sum(inliers))
-    finally:
-        db.close()
-    opts = pycolmap.IncrementalPipelineOptions()
-    opts.num_threads = threads
-    opts.random_seed = 0
-    opts.extract_colors = False
-    (work / "sparse").mkdir(exist_ok=True)
-    try:
-        model = _largest_model(pycolmap.incremental_mapping(str(db_path), str(images[0].path.parent),
-                                                            str(work / "sparse"), opts))
+        model = map_database(db_path, images[0].path.parent, work / "sparse", threads=threads)
     except Exception as e:  # noqa: BLE001 - a failed mapping is a result (0 registered images), not a crash
         model, res.note = None, f"mapping failed: {e}"
     if model is None or model.num_reg_images() == 0:
         res.note = res.note or "no model (mapping found no initial pair)"
     else:
-        res.registered = int(model.num_reg_images())
-        res.points = int(model.num_points3D())
-        res.observations = int(model.compute_num_observations())
-        res.track_length = float(model.compute_mean_track_length())
-        res.obs_per_image = float(model.compute_mean_observations_per_reg_image())
-        res.reproj_error = float(model.compute_mean_reprojection_error())
-        est = {}
-        for im in model.images.values():
-            if im.has_pose:
-                pose = im.cam_from_world()
-                est[im.name] = (np.array(pose.rotation.matrix()), np.array(im.projection_center()))
+        for key, value in asdict(model_summary(model)).items():
+            setattr(res, key, value)
+        est = model_poses(model)
         truth = {im.name: (im.R, im.centre) for im in images if im.R is not None}
         if truth:
             res.centre_error, res.rotation_error = camera_errors(est, truth)
