@@ -83,9 +83,17 @@ def cmd_match(args: argparse.Namespace, feat=None) -> dict:
                          desnet_precision=args.desnet_precision, image_scales=args.image_scales,
                          upright=args.upright)
     rgb = [read_image(p) for p in (args.image0, args.image1)]
+    arrays = [im.permute(1, 2, 0).numpy() for im in rgb]
     t0 = time.perf_counter()
-    f0, f1 = (feat.extract(im.permute(1, 2, 0).numpy()) for im in rgb)
-    t_extract = (time.perf_counter() - t0) / 2
+    f0, f1 = (feat.extract(a) for a in arrays)  # the first calls: warm-up (allocations, oneDNN primitives, threads)
+    t_first = (time.perf_counter() - t0) / 2
+    steady = []
+    for _ in range(3):  # what every later call of a program costs
+        t0 = time.perf_counter()
+        for a in arrays:
+            feat.extract(a)
+        steady.append((time.perf_counter() - t0) / 2)
+    t_extract = sorted(steady)[1]
     t0 = time.perf_counter()
     idx = match_descriptors(f0["descriptors"], f1["descriptors"], mode="smnn", th=args.ratio)
     t_match = time.perf_counter() - t0
@@ -102,8 +110,8 @@ def cmd_match(args: argparse.Namespace, feat=None) -> dict:
     print(f"keypoints: {res['keypoints0']} / {res['keypoints1']}   matches (smnn {args.ratio}): {res['matches']}")
     print(f"homography inliers: {res['homography_inliers']}   fundamental inliers: {res['fundamental_inliers']} "
           f"(RANSAC, {args.inlier_th} px)")
-    print(f"time: extract {1000 * t_extract:.1f} ms/image, match {1000 * t_match:.1f} ms, "
-          f"RANSAC {1000 * t_ransac:.1f} ms")
+    print(f"time: extract {1000 * t_extract:.1f} ms/image (median of 3 repeats; the first call {1000 * t_first:.0f} "
+          f"ms: warm-up), match {1000 * t_match:.1f} ms, RANSAC H + F {1000 * t_ransac:.1f} ms")
     if getattr(args, "gt_homography", None) and hfit.model is not None:
         from .metrics import corner_error
 

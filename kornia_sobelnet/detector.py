@@ -404,8 +404,11 @@ class SobelNetDetector(nn.Module):
         return keypoints_at_levels(levels, image_size, self._detect, self.conf["num_features"], mask)
 
     def _detect(self, image: torch.Tensor, mask: torch.Tensor | None) -> Keypoints:
-        score = self.sobelnet(image)
-        if score.dtype in (torch.float16, torch.bfloat16):  # autocast: keypoint coordinates need float32
+        # never under a caller's autocast: bf16 / fp16 scores tie on plateaus, and the strict NMS drops such peaks
+        self.sobelnet.exact_border = int(self.conf["border"])  # pad once only where no keypoint is taken
+        with torch.autocast(device_type=image.device.type, enabled=False):
+            score = self.sobelnet(image)
+        if score.dtype in (torch.float16, torch.bfloat16):  # a half-precision SobelNet: coordinates need float32
             score = score.float()
         if mask is not None:
             score = score * (mask[:, :1] > 0).to(score.dtype)

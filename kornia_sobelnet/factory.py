@@ -75,7 +75,7 @@ def build_feature(weights: str | None, max_keypoints: int, nms_size: int, device
     config = config or DEFAULT_CONFIG
     check_device(device)
     kw = {"num_features": max_keypoints, "nms_size": nms_size, "config": config, "desnet_precision": desnet_precision,
-          "threads": threads, "upright": upright}
+          "realtime": True, "threads": threads, "upright": upright}  # a program's own process: realtime on
     variant = f"{config} configuration" + ("" if upright else ", rotation-trained DesNet")
     if image_scales is not None:
         kw["image_scales"] = tuple(image_scales)

@@ -32,13 +32,15 @@ __all__ = ["DesNetDescriptor", "describe_at_levels", "describe_in_frames", "Sobe
 #: AVX512-BF16: 2.4x faster DesNet, the same homography accuracy and pose AUC within the benchmark's noise,
 #: docs/benchmarks.md) and in float32 everywhere else; ``fp32`` / ``bf16`` force one (``fp32``: the same
 #: descriptors on every machine); descriptors are float32 either way; and
-#: ``warm_malloc``: raise glibc's dynamic mmap threshold once (:func:`kornia_sobelnet.perf.warm_malloc`) so feature
-#: maps are not page-faulted in again on every call; and
+#: ``realtime``: ``False`` (default) changes nothing in the process; ``True`` (the command line and ``bench speed``
+#: turn it on) sets the two below to ``True`` / ``"auto"`` unless they are given:
+#: ``warm_malloc``: raise glibc's dynamic mmap threshold once (:func:`kornia_sobelnet.perf.warm_malloc`, a
+#: process-wide setting) so feature maps are not page-faulted in again on every call; and
 #: ``threads``: ``"auto"`` picks the CPU thread count of each call by measurement (:class:`~kornia_sobelnet.perf.
-#: ThreadPolicy`: all of ``torch.get_num_threads()`` on an idle machine, fewer when other processes load it), ``None``
-#: leaves torch's setting alone.
-default_conf: dict[str, Any] = {**detector_default_conf, "desnet_precision": "auto", "warm_malloc": True,
-                                "threads": "auto"}
+#: ThreadPolicy`: all of ``torch.get_num_threads()`` on an idle machine, fewer when other processes load it; the
+#: caller's count is restored after each call), ``None`` leaves torch's setting alone.
+default_conf: dict[str, Any] = {**detector_default_conf, "desnet_precision": "auto", "realtime": False,
+                                "warm_malloc": False, "threads": None}
 
 #: Named SobelNet + DesNet architectures: the names both ``sobelnet_configs`` and ``desnet_configs`` define.
 CONFIGS: tuple[str, ...] = tuple(c for c in sobelnet_configs if c in desnet_configs)
@@ -172,8 +174,9 @@ class DesNetDescriptor(nn.Module):
     def _describe(self, img: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
         amp = AUTOCAST_DTYPES[resolve_precision(self.precision, img.device)]
         sampler = sample_descriptor_rows if self.in_frames else sample_descriptors  # five points per keypoint
-        if amp is None:
-            return self.desnet.describe(img, xy, sampler)
+        if amp is None:  # float32 also under a caller's autocast: the precision asked for is the one that runs
+            with torch.autocast(device_type=img.device.type, enabled=False):
+                return self.desnet.describe(img, xy, sampler)
         with torch.autocast(device_type=img.device.type, dtype=amp):
             return self.desnet.describe(img, xy, sampler).float()
 
@@ -232,7 +235,9 @@ class SobelNetDesNet(LocalFeature):
         sobelnet: a SobelNet to use instead of the packaged/random one.
         desnet: a DesNet to use instead of the packaged/random one.
         **conf: other options of :data:`default_conf` (border, subpixel, laf_scale, desnet_precision,
-            warm_malloc, threads, image_scales). ``image_scales``: detect and describe on the image resized by each
+            realtime, warm_malloc, threads, image_scales). ``realtime=True``: the thread policy and the malloc
+            warm-up below, for latency on a busy machine (docs/results.md, speed); off by default, since both are
+            process-wide. ``image_scales``: detect and describe on the image resized by each
             scale (keypoints of all scales share the ``num_features`` slots; each LAF's scale is
             ``laf_scale / s``); default :data:`CONFIG_IMAGE_SCALES` of ``config``, ``(1.0,)`` for one scale.
 
@@ -272,8 +277,11 @@ class SobelNetDesNet(LocalFeature):
                 desnet.load_from(config_weights_name("desnet", config, upright=False))
         conf.setdefault("image_scales", CONFIG_IMAGE_SCALES.get(config, (1.0,)))
         precision = conf.pop("desnet_precision", default_conf["desnet_precision"])
-        warm = bool(conf.pop("warm_malloc", default_conf["warm_malloc"]))
-        threads = conf.pop("threads", default_conf["threads"])
+        realtime = conf.pop("realtime", default_conf["realtime"])
+        if realtime not in (True, False):
+            raise ValueError(f"realtime must be True or False, got {realtime!r}")
+        warm = bool(conf.pop("warm_malloc", True if realtime else default_conf["warm_malloc"]))
+        threads = conf.pop("threads", "auto" if realtime else default_conf["threads"])
         if threads not in ("auto", None):
             raise ValueError(f"threads must be 'auto' or None, got {threads!r}")
         self._thread_policy = ThreadPolicy() if threads == "auto" else None
@@ -281,7 +289,8 @@ class SobelNetDesNet(LocalFeature):
                                     score_ratio=score_ratio, upright=upright, **conf)
         super().__init__(detector, DesNetDescriptor(desnet, precision, detector.conf["image_scales"],
                                                     detector.conf["laf_scale"], in_frames=not upright))
-        self.conf = {**detector.conf, "desnet_precision": precision, "warm_malloc": warm, "threads": threads}
+        self.conf = {**detector.conf, "desnet_precision": precision, "realtime": bool(realtime), "warm_malloc": warm,
+                     "threads": threads}
         if warm:
             warm_malloc()
         self.pretrained = bool(pretrained)
@@ -387,8 +396,9 @@ class SobelNetDesNet(LocalFeature):
         return kp, descs * kp.mask[..., None].to(img.dtype), ori
 
     @torch.inference_mode()
-    def extract(self, image: ArrayLike) -> dict[str, torch.Tensor]:
-        r"""Features of one image of any size and layout (see :func:`kornia_sobelnet.ops.to_gray_tensor`).
+    def extract(self, image: ArrayLike, channel_order: str = "rgb") -> dict[str, torch.Tensor]:
+        r"""Features of one image of any size and layout (see :func:`kornia_sobelnet.ops.to_gray_tensor`);
+        ``channel_order="bgr"`` for a colour image as ``cv2.imread`` gives it.
 
         Returns:
             ``{"keypoints": (N, 2) px (x, y), "scores": (N,), "descriptors": (N, D), "image_size": (2,) (W, H)}``
@@ -396,7 +406,7 @@ class SobelNetDesNet(LocalFeature):
             in degrees (kornia's LAF convention, :func:`~kornia_sobelnet.ops.centroid_orientation`).
         """
         p = next(self.parameters())
-        img = to_gray_tensor(image).to(device=p.device, dtype=p.dtype)
+        img = to_gray_tensor(image, channel_order).to(device=p.device, dtype=p.dtype)
         with self._threads(img):
             kp, descs, ori = self._detect_describe(self._gray(img))  # checks the image
             return single_image_features(kp, descs, img, ori)

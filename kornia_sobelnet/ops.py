@@ -371,12 +371,17 @@ ArrayLike = Union[np.ndarray, torch.Tensor]
 _GRAY_WEIGHTS = torch.tensor([0.299, 0.587, 0.114])
 
 
-def to_gray_tensor(image: ArrayLike) -> torch.Tensor:
+def to_gray_tensor(image: ArrayLike, channel_order: str = "rgb") -> torch.Tensor:
     r"""Turn one image of any common layout into a float (1, 1, H, W) grayscale tensor in [0, 1].
 
     Accepts numpy arrays or tensors, ``uint8`` (0..255) or float (0..1), shaped ``HxW``, ``HxWx1``, ``HxWx3``
-    (RGB, numpy layout), ``1xHxW``, ``3xHxW`` (torch layout) or already ``1x1xHxW`` / ``1x3xHxW``.
+    (numpy layout), ``1xHxW``, ``3xHxW`` (torch layout) or already ``1x1xHxW`` / ``1x3xHxW``. Three channels are
+    RGB (kornia's, PIL's, ``kornia.io``'s order); ``channel_order="bgr"`` for OpenCV's ``cv2.imread`` order (read as
+    RGB, a BGR photo's grey differs by up to 18.5 % of the range: the red and blue luma weights swapped).
     """
+    if channel_order not in ("rgb", "bgr"):
+        raise ValueError(f"channel_order must be 'rgb' or 'bgr', got {channel_order!r}")
+    rgb = slice(0, 3) if channel_order == "rgb" else slice(2, None, -1)  # the colour channels in RGB order
     if isinstance(image, np.ndarray) and image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] in (3, 4) \
             and min(image.shape[:2]) > 0:
         # the common case, an 8-bit RGB(A) array as read from disk: one pass, weights pre-scaled by 1/255
@@ -384,7 +389,7 @@ def to_gray_tensor(image: ArrayLike) -> torch.Tensor:
         h, w = image.shape[:2]
         out = torch.empty(h, w, dtype=torch.float32)
         for a, e in row_strips(h, w, 1 << 20):
-            t = torch.from_numpy(np.ascontiguousarray(image[a:e, :, :3])).to(torch.float32)
+            t = torch.from_numpy(np.ascontiguousarray(image[a:e, :, rgb])).to(torch.float32)
             torch.matmul(t, _GRAY_WEIGHTS / 255.0, out=out[a:e])
         return out.clamp_(0.0, 1.0)[None, None]
     if isinstance(image, np.ndarray):
@@ -421,6 +426,8 @@ def to_gray_tensor(image: ArrayLike) -> torch.Tensor:
     else:
         raise TypeError(f"image dtype {t.dtype} is not supported: use uint8 (0..255) or float (0..1)")
     if t.shape[0] == 3:
+        if channel_order == "bgr":
+            t = t.flip(0)
         w = _GRAY_WEIGHTS.to(dtype=t.dtype, device=t.device)
         t = (t * w[:, None, None]).sum(0, keepdim=True)
     return t[None]

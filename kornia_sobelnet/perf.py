@@ -3,7 +3,7 @@ r"""Process-level settings that make CPU inference faster without changing what 
 Large tensors (a 1280x960 float map is 4.9 MB) are allocated with ``mmap`` by glibc and handed back to the kernel
 when freed, so every call page-faults its feature maps in again: on the 2-core VM of docs/benchmarks.md a 3x3
 convolution of a 1280x960 image spends 31 ms instead of 8.5 ms that way, 19,000 page faults per call.
-:func:`warm_malloc` (called once by :class:`~kornia_sobelnet.SobelNetDesNet`) moves glibc's own dynamic threshold to
+:func:`warm_malloc` (called once by ``SobelNetDesNet(realtime=True)``) moves glibc's own dynamic threshold to
 its 32 MiB ceiling, so blocks up to that size are reused; SobelNet's row strips keep its maps below it.
 :func:`tune_malloc` sets fixed thresholds instead and keeps all freed memory in the process (what jemalloc /
 tcmalloc do, and what Intel's PyTorch CPU tuning guide recommends); it is opt-in because it changes the whole
@@ -18,6 +18,7 @@ import ctypes
 import ctypes.util
 import platform
 import statistics
+import threading
 import time
 
 __all__ = ["ThreadPolicy", "tune_malloc", "warm_malloc"]
@@ -46,8 +47,8 @@ def warm_malloc() -> bool:
     page-faults its feature maps in again: a 640x480 SobelNet ran 21 ms instead of 14 ms that way, depending on
     what the process had freed before (docs/benchmarks.md). Freeing one untouched 31 MiB block moves glibc's
     own heuristic to where it would end anyway; unlike :func:`tune_malloc` it sets no fixed policy, keeps at most
-    64 MiB of freed memory in the process and is a no-op after the first call. :class:`SobelNetDesNet` calls it
-    (``warm_malloc=False`` to opt out).
+    64 MiB of freed memory in the process and is a no-op after the first call. ``SobelNetDesNet(realtime=True)``
+    calls it (the command line does); a library user's process is left as it is otherwise.
 
     Returns:
         True when the block was freed now, False after the first call and where the C library is not glibc.
@@ -150,8 +151,9 @@ class ThreadPolicy:
     faster, one call tries it after ``explore_every`` calls; the interval doubles (up to ``max_interval``) each
     time a try is slower than the current choice and falls back to ``explore_every`` when it is faster, so a steady
     machine pays for very few slow calls and a machine that became idle again is noticed within a few tries.
-    The user's ``torch.get_num_threads()`` is restored after every call. Not meant for concurrent calls from
-    several Python threads (the count is process-wide).
+    The user's ``torch.get_num_threads()`` is restored after every call. Calls from several Python threads
+    at once are safe: the thread count is process-wide, so one call at a time runs under the policy and the others
+    run with the count as it is, unrecorded.
 
     Timings are kept per image size (pixel counts within a factor of 2 share them), since the best count depends
     on the size.
@@ -164,7 +166,7 @@ class ThreadPolicy:
     def __init__(self, window: int = 8, explore_every: int = 24, max_interval: int = 384) -> None:
         self._args = (window, explore_every, max_interval)
         self._buckets: dict[int, _Arms] = {}
-        self._active = False
+        self._lock = threading.Lock()
 
     @staticmethod
     def candidates(n: int) -> list[int]:
@@ -197,20 +199,21 @@ class ThreadPolicy:
         """Run the block with the chosen thread count and record its time (nested blocks run as they are)."""
         import torch
 
-        if self._active:
+        if not self._lock.acquire(blocking=False):  # nested, or another Python thread is in: run as it is
             yield
             return
-        user = torch.get_num_threads()
-        k = self.choose(user, pixels)
-        self._active = True
-        if k != user:
-            torch.set_num_threads(k)
-        t0 = time.perf_counter()
         try:
-            yield
-        finally:
-            dt = time.perf_counter() - t0
+            user = torch.get_num_threads()
+            k = self.choose(user, pixels)
             if k != user:
-                torch.set_num_threads(user)
-            self._active = False
-        self.record(k, 1e3 * dt / max(pixels / 1e6, 1e-3), pixels)
+                torch.set_num_threads(k)
+            t0 = time.perf_counter()
+            try:
+                yield
+            finally:
+                dt = time.perf_counter() - t0
+                if k != user:
+                    torch.set_num_threads(user)
+            self.record(k, 1e3 * dt / max(pixels / 1e6, 1e-3), pixels)
+        finally:
+            self._lock.release()

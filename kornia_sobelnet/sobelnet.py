@@ -186,12 +186,17 @@ class SobelNet(PretrainedMixin, nn.Module):
                 F.conv2d(x, conv.weight, conv.bias, conv.stride, 0, conv.dilation, conv.groups))
         return x
 
+    #: the band along the image's sides whose scores may differ from per-convolution padding (:meth:`pads_once`);
+    #: :class:`~kornia_sobelnet.detector.SobelNetDetector` sets it to its own ``border`` before each call
+    exact_border: int = PAD_ONCE_MAX_REACH
+
     def pads_once(self) -> bool:
         """Whether the level stacks pad once (:meth:`_features`): when the padding's reach, in full-resolution
-        pixels at the coarsest level plus the head's, stays inside :data:`PAD_ONCE_MAX_REACH`."""
+        pixels at the coarsest level plus the head's, stays inside :attr:`exact_border` (the detector's border, where
+        no keypoint is taken; :data:`PAD_ONCE_MAX_REACH` for a SobelNet on its own)."""
         r = self.conf["kernel_size"] // 2
         reach = self.conf["num_layers"] * r / min(self.conf["scales"]) + r + 1  # + 1: the bilinear upsampling
-        return reach <= PAD_ONCE_MAX_REACH
+        return reach <= min(self.exact_border, PAD_ONCE_MAX_REACH)
 
     def _margins(self) -> tuple[int, int]:
         """(``r``, ``halo``): the extra feature rows the head reads on each side of a strip, and the extra image rows

@@ -223,8 +223,10 @@ def test_warm_malloc_once_and_opt_out(monkeypatch):
     monkeypatch.setattr(perf, "_warmed", False)
     calls = []
     monkeypatch.setattr("kornia_sobelnet.feature.warm_malloc", lambda: calls.append(1))
-    assert SobelNetDesNet(pretrained=False, warm_malloc=False).conf["warm_malloc"] is False and calls == []
-    assert SobelNetDesNet(pretrained=False).conf["warm_malloc"] is True and calls == [1]
+    assert SobelNetDesNet(pretrained=False).conf["warm_malloc"] is False and calls == []  # off by default
+    assert SobelNetDesNet(pretrained=False, realtime=True, warm_malloc=False).conf["warm_malloc"] is False
+    assert calls == []
+    assert SobelNetDesNet(pretrained=False, realtime=True).conf["warm_malloc"] is True and calls == [1]
 
 
 def test_cuda_timing_uses_cuda_events(monkeypatch):

@@ -141,3 +141,33 @@ def test_desnet_precision_auto(monkeypatch):
     assert not torch.equal(out["bf16"], out["fp32"])
     with pytest.raises(ValueError, match="desnet_precision must be one of auto"):
         SobelNetDesNet(pretrained=False, desnet_precision="int8")
+
+
+def test_a_callers_autocast_changes_nothing():
+    """SobelNet always runs float32 (bf16 scores tie on plateaus and the strict NMS drops such peaks) and DesNet in
+    the precision asked for, whatever autocast the caller has on."""
+    from kornia_sobelnet import SobelNetDesNet
+
+    feat = SobelNetDesNet(num_features=300, desnet_precision="fp32").eval()
+    img = torch.rand(120, 160, generator=torch.Generator().manual_seed(0))
+    want = feat.extract(img)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        got = feat.extract(img)
+    assert torch.equal(got["keypoints"], want["keypoints"]) and torch.equal(got["scores"], want["scores"])
+    assert torch.equal(got["descriptors"], want["descriptors"])
+
+
+def test_bgr_images_as_cv2_reads_them():
+    from kornia_sobelnet import SobelNetDesNet
+    from kornia_sobelnet.factory import sample_pair
+    from kornia_sobelnet.io import read_image_u8
+
+    rgb = read_image_u8(sample_pair()[0].parent / "photos" / "astronaut.jpg")
+    bgr = np.ascontiguousarray(rgb[..., ::-1])
+    feat = SobelNetDesNet(num_features=300).eval()
+    want = feat.extract(rgb)
+    got = feat.extract(bgr, channel_order="bgr")
+    assert torch.equal(got["keypoints"], want["keypoints"])
+    assert not torch.equal(feat.extract(bgr)["keypoints"], want["keypoints"])  # read as RGB: another image
+    with pytest.raises(ValueError, match="channel_order"):
+        feat.extract(rgb, channel_order="BGRA")

@@ -188,3 +188,24 @@ def test_cli_rejects_bad_image_scales(capsys):
         with pytest.raises(SystemExit) as e:
             main(["extract", "x.png", "--out", "o", "--image-scales", arg])
         assert e.value.code == 2 and says in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("border", [0, 4, 8, 16])
+def test_pad_once_follows_the_detectors_border(border):
+    """The fast SobelNet pads once only where its reach stays inside the detector's configured border: with a
+    smaller border the score map is the per-convolution one everywhere (the keypoints by the border too)."""
+    from kornia_sobelnet import SobelNetDetector
+    from kornia_sobelnet.detector import detect_with_conf
+
+    torch.manual_seed(0)
+    net = SobelNet(config="fast").eval()
+    det = SobelNetDetector(net, num_features=400, nms_size=3, border=border).eval()
+    img = torch.rand(1, 1, 96, 128)
+    with torch.inference_mode():
+        got = det._detect(img, None)
+        net.exact_border = 0  # per-convolution padding: the maps as trained, at every pixel
+        ref = detect_with_conf(net(img), det.conf)
+    assert net.pads_once() is False
+    det._detect(img, None)
+    assert net.pads_once() is (border >= 8)  # the fast stack's reach is 8 px (7 + the upsampling's 1)
+    torch.testing.assert_close(got.xy[got.mask], ref.xy[ref.mask], atol=1e-4, rtol=0)

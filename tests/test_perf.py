@@ -1,5 +1,6 @@
 """The CPU thread policy (real time on a busy machine) and the busy-load helper of the speed benchmark."""
 
+import pytest
 import torch
 
 from kornia_sobelnet import SobelNetDesNet
@@ -53,14 +54,78 @@ def test_policy_restores_the_user_setting_and_ignores_nesting():
     assert sum(len(v) for v in pol._times.values()) == 6
 
 
-def test_feature_uses_the_policy_on_cpu_and_can_opt_out():
-    feat = SobelNetDesNet(pretrained=False, num_features=20, warm_malloc=False).eval()
-    assert feat.conf["threads"] == "auto"
+def test_feature_uses_the_policy_only_when_asked():
+    feat = SobelNetDesNet(pretrained=False, num_features=20, realtime=True, warm_malloc=False).eval()
+    assert feat.conf["threads"] == "auto" and feat.conf["realtime"] is True
     feat.extract(torch.rand(64, 64))
     feat(torch.rand(1, 1, 64, 64))
     assert sum(len(v) for v in feat._thread_policy._times.values()) == 2
-    off = SobelNetDesNet(pretrained=False, num_features=20, warm_malloc=False, threads=None).eval()
+    off = SobelNetDesNet(pretrained=False, num_features=20).eval()  # the default: nothing process-wide
+    assert off.conf["threads"] is None and off.conf["warm_malloc"] is False and off.conf["realtime"] is False
     assert off._thread_policy is None and off.extract(torch.rand(64, 64))["keypoints"].shape[1] == 2
+    with pytest.raises(ValueError, match="realtime must be True or False"):
+        SobelNetDesNet(pretrained=False, realtime="yes")
+
+
+_FRESH_PROCESS = r"""
+import torch
+torch.set_num_threads(1)
+from kornia_sobelnet import SobelNetDesNet, perf
+feat = SobelNetDesNet()
+out = feat.extract(torch.rand(240, 320))
+print(torch.get_num_threads(), perf._warmed, out["keypoints"].shape[0] > 0)
+"""
+
+
+def test_the_default_leaves_threads_and_allocator_as_it_found_them():
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-c", _FRESH_PROCESS], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.split() == ["1", "False", "True"]  # the caller's 1 thread; glibc's malloc never touched
+
+
+@pytest.mark.parametrize("realtime", [False, True])
+def test_one_instance_called_from_a_thread_pool_gives_the_sequential_features(realtime):
+    from concurrent.futures import ThreadPoolExecutor
+
+    feat = SobelNetDesNet(num_features=200, realtime=realtime, warm_malloc=False).eval()
+    g = torch.Generator().manual_seed(0)
+    images = [torch.rand(96 + 8 * i, 128, generator=g) for i in range(8)]
+    want = [feat.extract(im) for im in images]
+    user = torch.get_num_threads()
+    with ThreadPoolExecutor(4) as pool:
+        got = list(pool.map(feat.extract, images * 2))
+    assert torch.get_num_threads() == user
+    for w, o in zip(want * 2, got):
+        assert torch.equal(w["keypoints"], o["keypoints"])
+        assert torch.allclose(w["descriptors"], o["descriptors"], atol=1e-5)
+
+
+def test_forked_dataloader_workers_give_the_same_features():
+    import multiprocessing as mp
+
+    if "fork" not in mp.get_all_start_methods():
+        pytest.skip("no fork here")
+    feat = SobelNetDesNet(num_features=200).eval()
+    g = torch.Generator().manual_seed(1)
+    images = [torch.rand(96, 128, generator=g) for _ in range(4)]
+    want = [feat.extract(im)["keypoints"] for im in images]
+    feat.extract(images[0])  # the parent has run the networks before forking (oneDNN, thread pools)
+
+    class Extract(torch.utils.data.Dataset):
+        def __len__(self):
+            return len(images)
+
+        def __getitem__(self, i):
+            return feat.extract(images[i])["keypoints"]
+
+    loader = torch.utils.data.DataLoader(Extract(), batch_size=None, num_workers=2,
+                                         multiprocessing_context="fork")
+    got = list(loader)
+    for w, o in zip(want, got):
+        assert torch.equal(w, o)
 
 
 def test_busy_load_starts_and_stops_its_processes():

@@ -167,8 +167,8 @@ def cmd_speed(args) -> None:
     from .speed import run_speed
 
     sizes = [tuple(int(v) for v in s.lower().split("x"))[::-1] for s in args.sizes.split(",")]
-    # SobelNetDesNet() warms glibc's malloc when it is built; warm it before any method so that the peers measured
-    # before it run in the same process state
+    # SobelNetDesNet(realtime=True) (our methods here, as on the command line) warms glibc's malloc when it is
+    # built; warm it before any method so that the peers measured before it run in the same process state
     tuned = tune_malloc() if args.tune_malloc else False
     warmed = False if tuned else warm_malloc()
     skipped: dict[str, str] = {}
@@ -411,7 +411,8 @@ def add_bench_parser(sub) -> None:
     p.add_argument("root")
     common(p, 5000, 15)
     p.add_argument("--precision", default="fp32", choices=["fp32", "bf16"],
-                   help="CPU autocast for our methods (sobelnet*): bf16 is fast on CPUs with AMX / AVX512-BF16")
+                   help="our methods' DesNet precision (sobelnet*; SobelNet always runs float32): bf16 is fast on "
+                        "CPUs with AMX / AVX512-BF16")
     p.set_defaults(func=cmd_homography)
 
     p = bench.add_parser("sfm", help="scenes of images (+ cameras.json): COLMAP sparse reconstruction (Table III)")

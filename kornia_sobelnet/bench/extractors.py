@@ -197,11 +197,10 @@ def _sobelnet(config: str | None, desnet_precision: str = "auto", untrained: str
     def build(n: int, nms_size: int = 15, weights: str | None = None, precision: str = "fp32",
               image_scales: tuple[float, ...] | None = None, score_ratio: float | None = None, upright: bool = True,
               **_) -> Callable:
-        import contextlib
-
         from ..factory import build_feature
-        from ..feature import AUTOCAST_DTYPES
 
+        # --precision: our DesNet's; SobelNet always runs float32 (SobelNetDetector)
+        dp = precision if precision != "fp32" else desnet_precision
         which, seed = untrained.split(":") if untrained else (None, None)
         image_scales = fixed_scales if fixed_scales is not None else image_scales
         upright = fixed_upright if fixed_upright is not None else upright
@@ -210,19 +209,17 @@ def _sobelnet(config: str | None, desnet_precision: str = "auto", untrained: str
 
             torch.manual_seed(int(seed))
             feat = SobelNetDesNet(pretrained=False, num_features=n, nms_size=nms_size, config=config or DEFAULT_CONFIG,
-                                  desnet_precision=desnet_precision, threads=threads, upright=upright,
+                                  desnet_precision=dp, realtime=True, threads=threads,
+                                  upright=upright,
                                   **({} if image_scales is None else {"image_scales": tuple(image_scales)}),
                                   **({} if score_ratio is None else {"score_ratio": score_ratio})).eval()
         else:
             feat = build_feature(weights, n, nms_size, "cpu", say=lambda *_: None, config=config,
-                                 desnet_precision=desnet_precision, untrained=None if seed is None else int(seed),
+                                 desnet_precision=dp, untrained=None if seed is None else int(seed),
                                  threads=threads, image_scales=image_scales, score_ratio=score_ratio,
                                  upright=upright)
-        amp = AUTOCAST_DTYPES[precision]
-
         def fn(image):
-            with torch.autocast("cpu", dtype=amp) if amp is not None else contextlib.nullcontext():
-                out = feat.extract(image)
+            out = feat.extract(image)
             ori = out.get("orientations")
             return Features(out["keypoints"].float(), out["descriptors"].float(), out["scores"].float(),
                             None if ori is None else ori.float())

@@ -46,7 +46,8 @@ def measure_here(width: int, height: int, config: str, num_features: int, thread
     from .speed import peak_rss_mb
 
     torch.set_num_threads(threads)
-    feat = SobelNetDesNet(config=config, num_features=num_features, threads=None).eval()
+    # as the command line builds it (realtime: glibc's malloc warmed), without the thread policy's trials
+    feat = SobelNetDesNet(config=config, num_features=num_features, realtime=True, threads=None).eval()
     if whole:  # every map of the image at once (the paths used before the strips)
         from .. import detector
 
