@@ -133,7 +133,7 @@ class DesNet(PretrainedMixin, nn.Module):
         s = self.stride
         h, w = image.shape[-2:]
         hf = -(-h // s)
-        rows = max(4, int(self.conf["tile_pixels"]) // (w * s * s))  # own map rows per strip
+        rows = max(4, int(self.conf["tile_pixels"]) // (w * s))  # own map rows per strip: ~tile_pixels image pixels
         halo = self.strip_halo()
         cell = (keypoints[..., 1] / s).clamp(0, hf - 1).floor()
         out = keypoints.new_zeros(*keypoints.shape[:-1], self.dim)

@@ -298,3 +298,22 @@ def test_desnet_strips_give_the_whole_image_descriptors(config):
         strips = net.describe(img, xy)
     assert torch.allclose(whole, strips, atol=1e-5), (whole - strips).abs().max()
     assert net.strip_halo() >= 1 + net.receptive_field() // 2 // net.stride
+
+
+def test_desnet_strips_are_the_documented_size():
+    """A strip's own rows hold about ``tile_pixels`` image pixels (they held an eighth of it: s^2 for s, which made
+    the halo's share of the work up to 3x at 100 MP)."""
+    from kornia_sobelnet import DesNet
+
+    net = DesNet(pretrained=False, config="fast").eval()
+    net.conf["tile_pixels"] = 400 * 8 * 10  # ten map rows of a 400-pixel-wide image
+    heights = []
+    orig = net.forward_unchecked
+    net.forward_unchecked = lambda x: heights.append(x.shape[-2]) or orig(x)
+    img = torch.rand(1, 1, 400, 400)
+    xy = torch.stack([torch.full((50,), 200.0), torch.linspace(0, 399, 50)], -1)[None]
+    with torch.inference_mode():
+        net.describe(img, xy)
+    halo = net.strip_halo() * net.stride
+    assert len(heights) == 5  # 50 map rows in strips of 10
+    assert heights[1] == 10 * net.stride + 2 * halo  # an inner strip: its own 80 image rows and a halo each side
