@@ -6,6 +6,8 @@ as the images one by one (kornia's MultiResolutionDetector is batch-1 only).
 
 from __future__ import annotations
 
+import math
+import numbers
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -29,7 +31,7 @@ from .sobelnet import SobelNet
 
 __all__ = ["Keypoints", "detect_keypoints", "detect_with_conf", "edge_like", "normalize_scores", "SobelNetDetector",
            "detector_default_conf", "image_levels", "merge_levels", "keypoints_at_levels", "check_image_scales",
-           "check_upright", "keypoint_laf_scales", "keypoint_orientations", "keypoint_lafs"]
+           "check_upright", "check_detector_conf", "keypoint_laf_scales", "keypoint_orientations", "keypoint_lafs"]
 
 detector_default_conf: dict[str, Any] = {
     "num_features": 2048,  # top-k slots per image (paper: 5k for HPatches / FM-Bench, 20k for ETH)
@@ -45,6 +47,36 @@ detector_default_conf: dict[str, Any] = {
     "upright": True,  # False: each LAF carries its keypoint's intensity-centroid orientation (ops.centroid_orientation,
     # over the LAF's circle); True: orientation 0 (SobelNetDesNet(upright=False) also loads the rotation-trained DesNet)
 }
+
+
+def check_detector_conf(conf: dict[str, Any]) -> dict[str, Any]:
+    """``conf`` (:data:`detector_default_conf`'s keys) with ``image_scales`` as a tuple, after checking every value:
+    one ValueError that names the option, the value and what it may be (at construction, not at the first call)."""
+    unknown = set(conf) - set(detector_default_conf)
+    if unknown:
+        raise ValueError(f"unknown detector options {sorted(unknown)}; known: {sorted(detector_default_conf)}")
+
+    def need(ok: bool, key: str, what: str) -> None:
+        if not ok:
+            raise ValueError(f"{key} must be {what}, got {conf[key]!r}")
+
+    def integer(v: Any) -> bool:  # numpy integers too
+        return isinstance(v, numbers.Integral) and not isinstance(v, bool)
+
+    def number(v: Any) -> bool:
+        return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
+
+    need(integer(conf["num_features"]) and conf["num_features"] >= 1, "num_features", "a positive integer")
+    need(integer(conf["nms_size"]) and conf["nms_size"] >= 1 and conf["nms_size"] % 2 == 1, "nms_size",
+         "a positive odd integer (the NMS window in pixels)")
+    need(number(conf["score_ratio"]) and 0.0 <= conf["score_ratio"] < 1.0, "score_ratio", "a number in [0, 1)")
+    need(integer(conf["border"]) and conf["border"] >= 0, "border", "an integer >= 0 (pixels)")
+    need(conf["subpixel"] in ("quadratic", "parabola", True, False), "subpixel",
+         "'quadratic', 'parabola', True or False")
+    need(number(conf["edge_ratio"]) and conf["edge_ratio"] >= 0.0, "edge_ratio", "a number >= 0 (0: off)")
+    need(number(conf["laf_scale"]) and conf["laf_scale"] > 0.0, "laf_scale", "a positive number (pixels)")
+    check_upright(conf["upright"])
+    return {**conf, "image_scales": check_image_scales(conf["image_scales"])}
 
 
 def check_upright(upright: Any) -> bool:
@@ -357,12 +389,7 @@ class SobelNetDetector(nn.Module):
 
     def __init__(self, sobelnet: SobelNet | None = None, **conf: Any) -> None:
         super().__init__()
-        unknown = set(conf) - set(detector_default_conf)
-        if unknown:
-            raise ValueError(f"unknown detector options {sorted(unknown)}; known: {sorted(detector_default_conf)}")
-        self.conf = {**detector_default_conf, **conf}
-        self.conf["image_scales"] = check_image_scales(self.conf["image_scales"])
-        check_upright(self.conf["upright"])
+        self.conf = check_detector_conf({**detector_default_conf, **conf})
         self.sobelnet = sobelnet if sobelnet is not None else SobelNet()
 
     @property

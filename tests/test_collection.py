@@ -362,3 +362,16 @@ def test_interop_docstring_examples_run():
 
     result = doctest.testmod(interop, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
     assert result.attempted > 0 and result.failed == 0
+
+
+def test_the_core_never_imports_the_benchmarks():
+    """The benchmark code is the subpackage ``kornia_sobelnet.bench`` (so ``kornia-sobelnet bench`` works from a pip
+    install); the library's modules never import it, nor the training code or the command line."""
+    code = ("import sys, kornia_sobelnet\n"
+            "from kornia_sobelnet import collection, sfm, interop, export, feature, factory, matching, viz, io, ops\n"
+            "from kornia_sobelnet import detector, distributed, errors, perf, weights\n"
+            "print(sorted(m for m in sys.modules if m.startswith(('kornia_sobelnet.bench', 'kornia_sobelnet.cli',"
+            " 'kornia_sobelnet.training'))))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.strip() == "[]"

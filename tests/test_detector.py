@@ -191,3 +191,24 @@ def test_gaussian_loss_training_taught_the_paper_sobelnet_corners():
         torch.manual_seed(seed)
         untrained = corner_scores(SobelNet(config="paper").eval(), images=6)
         assert trained.precision > 5 * untrained.precision + 0.05
+
+
+@pytest.mark.parametrize("key, bad", [("num_features", 0), ("num_features", 2.5), ("nms_size", 4), ("nms_size", 0),
+                                      ("score_ratio", -0.1), ("score_ratio", float("nan")), ("border", -1),
+                                      ("subpixel", "cubic"), ("edge_ratio", -1.0), ("laf_scale", 0.0),
+                                      ("upright", "false"), ("image_scales", ())])
+def test_every_option_is_checked_once_where_it_is_given(key, bad):
+    """One ValueError naming the option at construction (before: some only at the first call, some never)."""
+    from kornia_sobelnet import SobelNetDesNet
+
+    with pytest.raises(ValueError, match=key):
+        SobelNetDesNet(pretrained=False, **{key: bad})
+
+
+def test_numpy_values_are_options_too():
+    import numpy as np
+
+    from kornia_sobelnet import SobelNetDetector
+
+    det = SobelNetDetector(num_features=np.int64(100), nms_size=np.int32(3), score_ratio=np.float32(0.01))
+    assert det.conf["num_features"] == 100

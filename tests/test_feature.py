@@ -171,3 +171,15 @@ def test_bgr_images_as_cv2_reads_them():
     assert not torch.equal(feat.extract(bgr)["keypoints"], want["keypoints"])  # read as RGB: another image
     with pytest.raises(ValueError, match="channel_order"):
         feat.extract(rgb, channel_order="BGRA")
+
+
+def test_the_options_table_in_the_docs_is_default_conf():
+    from pathlib import Path
+
+    from kornia_sobelnet import default_conf
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "modules.md").read_text().split("## Options", 1)[1]
+    rows = [line.split("|")[1:3] for line in text.splitlines() if line.startswith("| `")]
+    table = {k.strip().strip("`"): v.strip().strip("`") for k, v in rows}
+    assert list(table) == list(default_conf)
+    assert table == {k: repr(v) for k, v in default_conf.items()}
