@@ -29,7 +29,8 @@ from .errors import require_extra
 from .metrics import mutual_nn_pairs
 
 __all__ = ["mutual_ratio_matches", "exhaustive_pairs", "sequential_pairs", "read_pairs", "write_pairs",
-           "match_pairs", "verify_database", "map_database", "model_summary", "ModelSummary", "model_poses",
+           "match_pairs", "descriptor_distances",
+           "verify_database", "map_database", "model_summary", "ModelSummary", "model_poses",
            "reconstruct_images", "summary_table", "DEFAULT_RATIO"]
 
 #: Lowe's ratio of the matcher (the benchmarks' FM-Bench pipeline)
@@ -152,7 +153,7 @@ def match_pairs(features: str | Path, pairs: list[tuple[str, str]], out: str | P
                 stats["skipped"] += 1
                 continue
             d0, d1 = desc(a), desc(b)
-            dist = _distances(d0, d1)
+            dist = descriptor_distances(d0, d1)
             m = mutual_ratio_matches(dist, ratio)
             m0 = np.full(d0.shape[0], -1, dtype=np.int32)
             s0 = np.zeros(d0.shape[0], dtype=np.float32)
@@ -169,7 +170,8 @@ def match_pairs(features: str | Path, pairs: list[tuple[str, str]], out: str | P
     return stats
 
 
-def _distances(d0: torch.Tensor, d1: torch.Tensor) -> torch.Tensor:
+def descriptor_distances(d0: torch.Tensor, d1: torch.Tensor) -> torch.Tensor:
+    """(N0, N1) L2 distances of float descriptors, Hamming distances of binary (uint8, packed bits) ones."""
     if d0.dtype == torch.uint8:  # binary: Hamming distance over the unpacked bits
         a = torch.from_numpy(np.unpackbits(d0.numpy(), axis=1).astype(np.float32))
         b = torch.from_numpy(np.unpackbits(d1.numpy(), axis=1).astype(np.float32))
@@ -195,8 +197,8 @@ def verify_database(db_path: str | Path, pairs_path: str | Path, seed: int = 0) 
 
 def map_database(db_path: str | Path, image_dir: str | Path, out_dir: str | Path, threads: int = 2,
                  seed: int = 0):
-    """COLMAP's incremental mapping (fixed seed): the largest model (most images, then points) or None. Each
-    model COLMAP finds is written under ``out_dir`` (``0/``, ``1/``...)."""
+    """COLMAP's incremental mapping (fixed seed): ``(folder, model)`` of the largest model (most images, then
+    points), or ``(None, None)``. Each model COLMAP finds is written under ``out_dir`` (``0/``, ``1/``...)."""
     import pycolmap
 
     opts = pycolmap.IncrementalPipelineOptions()
@@ -205,7 +207,10 @@ def map_database(db_path: str | Path, image_dir: str | Path, out_dir: str | Path
     opts.extract_colors = False
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     models = pycolmap.incremental_mapping(str(db_path), str(image_dir), str(out_dir), opts)
-    return max(models.values(), key=lambda m: (m.num_reg_images(), m.num_points3D()), default=None)
+    if not models:
+        return None, None
+    key = max(models, key=lambda k: (models[k].num_reg_images(), models[k].num_points3D()))
+    return Path(out_dir) / str(key), models[key]
 
 
 @dataclass
@@ -330,7 +335,8 @@ def reconstruct_images(feat, images: str | Path, out: str | Path, pairs: str | P
         raise ValueError(f"{len(names)} photos are more than --max-exhaustive {max_exhaustive} for matching every "
                          f"pair: give --pairs pairs.txt (e.g. from retrieval) or --sequential N")
     out.mkdir(parents=True, exist_ok=True)
-    with open_feature_writer(out / "features.h5", extraction_settings(feat), overwrite=overwrite) as w:
+    settings = extraction_settings(feat)
+    with open_feature_writer(out / "features.h5", settings, overwrite=overwrite) as w:
         if w.done:
             say(f"skipping {sum(n in w.done for n in names)} of {len(names)} photos already in {w.path}")
         rep = extract_collection(feat, jobs, w, workers=workers, progress=progress)
@@ -353,16 +359,14 @@ def reconstruct_images(feat, images: str | Path, out: str | Path, pairs: str | P
         import shutil
 
         shutil.rmtree(sparse)
-    model = map_database(out / "database.db", images, sparse, threads=threads)
+    folder, model = map_database(out / "database.db", images, sparse, threads=threads)
     s = model_summary(model)
     summary = {"images": len(names), **s.__dict__, "pairs": len(pair_list), "inlier_pairs": inlier_pairs,
                "inlier_matches": inlier_matches, "raw_matches": int(sum(len(m) for m in raw.values())),
                "keypoints_per_image": round(float(np.mean([len(k) for k in kps.values()])), 1),
-               "camera": "single" if single else "per-image", "model": None, "settings": extraction_settings(feat)}
+               "camera": "single" if single else "per-image", "model": None, "settings": settings}
     if model is not None and s.registered:
-        best = next(d for d in sorted(sparse.iterdir()) if d.is_dir()
-                    and _same_model(d, s))
-        summary["model"] = str(best.relative_to(out))
+        summary["model"] = str(folder.relative_to(out))
         from .io import write_rgb
         from .viz import draw_sparse_model
 
@@ -371,13 +375,6 @@ def reconstruct_images(feat, images: str | Path, out: str | Path, pairs: str | P
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     (out / "summary.md").write_text(summary_table(summary) + "\n")
     return summary
-
-
-def _same_model(folder: Path, s: ModelSummary) -> bool:
-    import pycolmap
-
-    m = pycolmap.Reconstruction(str(folder))
-    return m.num_reg_images() == s.registered and m.num_points3D() == s.points
 
 
 def summary_table(summary: Mapping) -> str:

@@ -6,6 +6,7 @@ import numpy as np
 import torch
 
 from ..metrics import mutual_nn_pairs
+from ..sfm import descriptor_distances as sfm_distances
 from ..sfm import mutual_ratio_matches
 from .extractors import Features
 
@@ -17,13 +18,9 @@ def to_np(x: torch.Tensor) -> np.ndarray:
 
 
 def descriptor_distances(f0: Features, f1: Features) -> torch.Tensor:
-    """(N0, N1) L2 distances of float descriptors, Hamming distances of binary (uint8) ones."""
-    if f0.binary:
-        a = np.unpackbits(f0.descriptors.numpy(), axis=1).astype(np.float32)
-        b = np.unpackbits(f1.descriptors.numpy(), axis=1).astype(np.float32)
-        ta, tb = torch.from_numpy(a), torch.from_numpy(b)
-        return ta @ (1 - tb).T + (1 - ta) @ tb.T
-    return torch.cdist(f0.descriptors.float(), f1.descriptors.float())
+    """(N0, N1) L2 distances of float descriptors, Hamming distances of binary (uint8) ones
+    (:func:`kornia_sobelnet.sfm.descriptor_distances`, the matcher's of ``match-pairs``)."""
+    return sfm_distances(f0.descriptors, f1.descriptors)
 
 
 def mutual_nn(f0: Features, f1: Features) -> torch.Tensor:

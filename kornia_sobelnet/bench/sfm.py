@@ -184,7 +184,7 @@ def reconstruct(extractor: Extractor, images: list[SceneImage], work: Path, scen
     write_pairs(work / "pairs.txt", pairs)
     res.inlier_pairs, res.inlier_matches = verify_database(db_path, work / "pairs.txt")
     try:
-        model = map_database(db_path, images[0].path.parent, work / "sparse", threads=threads)
+        _, model = map_database(db_path, images[0].path.parent, work / "sparse", threads=threads)
     except Exception as e:  # noqa: BLE001 - a failed mapping is a result (0 registered images), not a crash
         model, res.note = None, f"mapping failed: {e}"
     if model is None or model.num_reg_images() == 0:
