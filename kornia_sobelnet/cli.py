@@ -32,7 +32,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, choices=CONFIGS,
                    help=f"named architecture whose packaged weights to use (default: {DEFAULT_CONFIG})")
     p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
-    p.add_argument("--desnet-precision", default="auto", choices=["auto", "fp32", "bf16"],
+    p.add_argument("--desnet-precision", default="fp32", choices=["fp32", "bf16", "auto"],
                    help="DesNet under bf16 autocast (fast on CPUs with AMX) or float32; auto: bf16 on a CPU with "
                         "native bf16 (AMX / AVX512-BF16), else fp32")
     p.add_argument("--max-keypoints", type=int, default=2048, help="keypoints per image (top-k)")
@@ -71,7 +71,7 @@ def check_output_file(path: str | Path, suffixes: tuple[str, ...] = PICTURE_SUFF
 
 def cmd_match(args: argparse.Namespace, feat=None) -> dict:
     from .io import check_image_file, read_image, write_rgb
-    from .matching import fit_geometry, match_descriptors
+    from .matching import fit_geometry, geometry_backend, match_descriptors
     from .viz import draw_matches
 
     if args.out:
@@ -98,10 +98,14 @@ def cmd_match(args: argparse.Namespace, feat=None) -> dict:
     idx = match_descriptors(f0["descriptors"], f1["descriptors"], mode="smnn", th=args.ratio)
     t_match = time.perf_counter() - t0
     k0, k1 = f0["keypoints"][idx[:, 0]].cpu(), f1["keypoints"][idx[:, 1]].cpu()
-    t0 = time.perf_counter()
-    hfit = fit_geometry(k0, k1, "homography", inl_th=args.inlier_th)
-    ffit = fit_geometry(k0, k1, "fundamental", inl_th=args.inlier_th)
-    t_ransac = time.perf_counter() - t0
+    backend = geometry_backend(getattr(args, "ransac", "auto"))
+    fits = []
+    for _ in range(4):  # the first: warm-up (OpenCV's import); then the median of 3, as for extract
+        t0 = time.perf_counter()
+        hfit = fit_geometry(k0, k1, "homography", inl_th=args.inlier_th, backend=backend)
+        ffit = fit_geometry(k0, k1, "fundamental", inl_th=args.inlier_th, backend=backend)
+        fits.append(time.perf_counter() - t0)
+    t_ransac = sorted(fits[1:])[1]
     res = {
         "keypoints0": int(f0["keypoints"].shape[0]), "keypoints1": int(f1["keypoints"].shape[0]),
         "matches": int(idx.shape[0]), "homography_inliers": int(hfit.inliers.sum()),
@@ -111,7 +115,7 @@ def cmd_match(args: argparse.Namespace, feat=None) -> dict:
     print(f"homography inliers: {res['homography_inliers']}   fundamental inliers: {res['fundamental_inliers']} "
           f"(RANSAC, {args.inlier_th} px)")
     print(f"time: extract {1000 * t_extract:.1f} ms/image (median of 3 repeats; the first call {1000 * t_first:.0f} "
-          f"ms: warm-up), match {1000 * t_match:.1f} ms, RANSAC H + F {1000 * t_ransac:.1f} ms")
+          f"ms: warm-up), match {1000 * t_match:.1f} ms, RANSAC H + F {1000 * t_ransac:.1f} ms ({backend})")
     if getattr(args, "gt_homography", None) and hfit.model is not None:
         from .metrics import corner_error
 
@@ -319,6 +323,8 @@ def main(argv: list[str] | None = None) -> int:
                    help=f"picture of the matches (default: {DEFAULT_OUT_DIR / 'demo_matches.png'})")
     p.add_argument("--ratio", type=float, default=0.95, help="smnn ratio threshold")
     p.add_argument("--inlier-th", type=float, default=3.0, help="RANSAC inlier threshold in px")
+    p.add_argument("--ransac", choices=["auto", "opencv", "kornia"], default="auto",
+                   help="RANSAC of H and F: OpenCV's (faster) or kornia's; auto: OpenCV where it is installed")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("match", help="match two images, fit H and F with RANSAC, draw the inliers")
@@ -328,6 +334,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default=None, help="write a picture of the matches here (.png/.jpg)")
     p.add_argument("--ratio", type=float, default=0.95, help="smnn ratio threshold")
     p.add_argument("--inlier-th", type=float, default=3.0, help="RANSAC inlier threshold in px")
+    p.add_argument("--ransac", choices=["auto", "opencv", "kornia"], default="auto",
+                   help="RANSAC of H and F: OpenCV's (faster) or kornia's; auto: OpenCV where it is installed")
     p.add_argument("--gt-homography", default=None, help="3x3 text file: report the corner error of the fit")
     p.set_defaults(func=cmd_match)
 

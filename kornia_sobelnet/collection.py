@@ -150,7 +150,17 @@ def _write_atomic(path: Path, write: Callable) -> None:
 class NpzFeatureWriter:
     """One ``.npz`` per image under ``out`` (:func:`npz_names`), each written through a temporary file and a
     rename, so a file that exists is complete; ``out/settings.json`` records the settings, which a resumed run
-    must match. The same interface as :class:`~kornia_sobelnet.interop.H5FeatureWriter`."""
+    must match. The same interface as :class:`~kornia_sobelnet.interop.H5FeatureWriter`.
+
+    Example:
+        >>> import tempfile, numpy as np
+        >>> out = Path(tempfile.mkdtemp())
+        >>> jobs = [ImageJob(Path("photos/a.jpg"), "a.jpg")]
+        >>> with NpzFeatureWriter(out, {"max_keypoints": 2}, jobs) as w:
+        ...     w.write("a.jpg", {"keypoints": np.zeros((2, 2)), "descriptors": np.ones((2, 4))})
+        >>> sorted(p.name for p in out.iterdir()), sorted(NpzFeatureWriter(out, {"max_keypoints": 2}, jobs).done)
+        (['a.npz', 'settings.json'], ['a.jpg'])
+    """
 
     def __init__(self, out: str | Path, settings: dict, jobs: list[ImageJob], overwrite: bool = False) -> None:
         from .interop import settings_mismatch

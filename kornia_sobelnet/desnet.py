@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .ops import can_fuse, check_dtype, check_image, fused_conv, graph_capture, sample_descriptors
+from .ops import can_fuse, check_dtype, check_image, fused_conv, graph_capture, sample_descriptors, strips
 from .sobelnet import _conv_macs
 from .weights import PretrainedMixin, config_weights_name, resolve_config
 
@@ -115,6 +115,11 @@ class DesNet(PretrainedMixin, nn.Module):
         without the whole dense map in memory (a 100 MP image needs a 1.6 GB first feature map otherwise)."""
         check_image(image)
         check_dtype(image, self)
+        return self.describe_unchecked(image, keypoints, sampler)
+
+    def describe_unchecked(self, image: torch.Tensor, keypoints: torch.Tensor, sampler=sample_descriptors
+                           ) -> torch.Tensor:
+        """:meth:`describe` without the input checks (for an image checked where it entered)."""
         h, w = image.shape[-2:]
         if h * w <= int(self.conf["tile_pixels"]) or graph_capture():
             return sampler(self.forward_unchecked(image), keypoints, self.stride)
@@ -127,23 +132,21 @@ class DesNet(PretrainedMixin, nn.Module):
 
     def _describe_in_strips(self, image: torch.Tensor, keypoints: torch.Tensor, sampler=sample_descriptors
                             ) -> torch.Tensor:
-        r"""Row strips whose first input row is a multiple of the stride (so every strip's map is a slice of the
-        whole map) with :meth:`strip_halo` extra map rows on each side; each keypoint is sampled in the strip whose
-        own rows hold its map row. Equal to the whole-image path (tested)."""
+        r"""Strips of map rows (:func:`~kornia_sobelnet.ops.strips`: each owns about ``tile_pixels`` image pixels,
+        four map rows at least) with :meth:`strip_halo` extra map rows on each side; a strip's first input row is a
+        multiple of the stride, so its map is a slice of the whole map, and each keypoint is sampled in the strip
+        whose own rows hold its map row. Equal to the whole-image path (tested)."""
         s = self.stride
         h, w = image.shape[-2:]
         hf = -(-h // s)
-        rows = max(4, int(self.conf["tile_pixels"]) // (w * s))  # own map rows per strip: ~tile_pixels image pixels
-        halo = self.strip_halo()
         cell = (keypoints[..., 1] / s).clamp(0, hf - 1).floor()
         out = keypoints.new_zeros(*keypoints.shape[:-1], self.dim)
-        for c0 in range(0, hf, rows):
-            c1 = min(hf, c0 + rows)
-            own = (cell >= c0) & (cell < c1)
+        for rows in strips(hf, w * s, max(int(self.conf["tile_pixels"]), 4 * w * s), self.strip_halo()):
+            own = (cell >= rows.a) & (cell < rows.e)
             if not bool(own.any()):
                 continue
-            m0, m1 = max(0, c0 - halo), min(hf, c1 + halo)
-            strip = self.forward_unchecked(image[..., m0 * s : min(h, m1 * s), :])
+            m0 = rows.ra
+            strip = self.forward_unchecked(image[..., m0 * s : min(h, rows.re * s), :])
             shifted = torch.stack([keypoints[..., 0], keypoints[..., 1] - m0 * s], dim=-1)
             d = sampler(strip, shifted, s)
             out = torch.where(own[..., None], d.to(out.dtype), out)

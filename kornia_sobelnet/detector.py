@@ -23,14 +23,14 @@ from .ops import (
     level_to_image_xy,
     min_image_size,
     rescale_image,
-    row_strips,
     scaled_size,
     strict_local_maxima,
+    strips,
 )
 from .sobelnet import SobelNet
 
 __all__ = ["Keypoints", "detect_keypoints", "detect_with_conf", "edge_like", "normalize_scores", "SobelNetDetector",
-           "detector_default_conf", "image_levels", "merge_levels", "keypoints_at_levels", "check_image_scales",
+           "detector_default_conf", "image_levels", "merge_levels", "detect_levels", "check_image_scales",
            "check_upright", "check_detector_conf", "keypoint_laf_scales", "keypoint_orientations", "keypoint_lafs"]
 
 detector_default_conf: dict[str, Any] = {
@@ -38,7 +38,7 @@ detector_default_conf: dict[str, Any] = {
     "nms_size": 5,  # measured best on ../shared/data/homography (paper: 15 on HPatches, 3 on FM-Bench / ETH)
     "score_ratio": 0.001,  # zero scores below ratio * max (per image), Sec. III.A
     "border": 8,  # px removed on each side
-    "subpixel": "quadratic",  # refinement of the integer peak: quadratic (2-D Newton step) | parabola | False
+    "subpixel": "quadratic",  # refinement of the integer peak: quadratic (2-D Newton step) | False
     "edge_ratio": 0.0,  # > 0: drop peaks whose score-map Hessian is edge-like (SIFT's test, r = edge_ratio); 0 = off
     "laf_scale": 16.0,  # LAF scale of a keypoint found at image scale 1 (at image scale s: laf_scale / s)
     "image_scales": (1.0,),  # detect on the image resized by each of these (1.0: the image as it is); the keypoints
@@ -71,8 +71,7 @@ def check_detector_conf(conf: dict[str, Any]) -> dict[str, Any]:
          "a positive odd integer (the NMS window in pixels)")
     need(number(conf["score_ratio"]) and 0.0 <= conf["score_ratio"] < 1.0, "score_ratio", "a number in [0, 1)")
     need(integer(conf["border"]) and conf["border"] >= 0, "border", "an integer >= 0 (pixels)")
-    need(conf["subpixel"] in ("quadratic", "parabola", True, False), "subpixel",
-         "'quadratic', 'parabola', True or False")
+    need(conf["subpixel"] in ("quadratic", True, False), "subpixel", "'quadratic' (or True) or False")
     need(number(conf["edge_ratio"]) and conf["edge_ratio"] >= 0.0, "edge_ratio", "a number >= 0 (0: off)")
     need(number(conf["laf_scale"]) and conf["laf_scale"] > 0.0, "laf_scale", "a positive number (pixels)")
     check_upright(conf["upright"])
@@ -82,8 +81,8 @@ def check_detector_conf(conf: dict[str, Any]) -> dict[str, Any]:
 def check_upright(upright: Any) -> bool:
     """``upright`` if it is a bool; raises one clear error otherwise (``"false"`` is not ``False``)."""
     if not isinstance(upright, bool):
-        raise ValueError(f"upright must be True (orientation 0, the upright DesNet) or False (orientation per keypoint, "
-                         f"the rotation-trained DesNet), got {upright!r}")
+        raise ValueError(f"upright must be True (orientation 0, the upright DesNet) or False (orientation per "
+                         f"keypoint, the rotation-trained DesNet), got {upright!r}")
     return upright
 
 
@@ -121,24 +120,15 @@ def _cross_derivative(at) -> torch.Tensor:
     return 0.25 * (at(1, 1) - at(1, -1) - at(-1, 1) + at(-1, -1))
 
 
-def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int, scale: torch.Tensor,
-                      mode: str = "quadratic") -> torch.Tensor:
-    """Sub-pixel offsets (B, K, 2) of the peaks at ``idx``, clamped to [-0.5, 0.5].
-
-    ``quadratic`` (default): one Newton step of the 2-D Taylor expansion over the 3x3 neighbourhood,
-    ``-H^{-1} g`` with central differences (the refinement of SIFT, Lowe 2004, Sec. 4), falling back to no shift
-    where the Hessian is not negative definite. ``parabola``: a 1-D parabola per axis (ignores the cross term).
-    Chosen on the 0.1.x validation benchmark (+0.9 MMA@1 over ``parabola``; CHANGELOG.md)."""
+def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int, scale: torch.Tensor) -> torch.Tensor:
+    """Sub-pixel offsets (B, K, 2) of the peaks at ``idx``, clamped to [-0.5, 0.5]: one Newton step of the 2-D
+    Taylor expansion over the 3x3 neighbourhood, ``-H^{-1} g`` with central differences (the refinement of SIFT,
+    Lowe 2004, Sec. 4), falling back to no shift where the Hessian is not negative definite. Chosen on the 0.1.x
+    validation benchmark (+0.9 MMA@1 over a parabola per axis, which 0.5.0 removed; CHANGELOG.md)."""
     at = _gather(score, idx, w, scale)
     c = at(0, 0)
     lx, hx, ly, hy = at(0, -1), at(0, 1), at(-1, 0), at(1, 0)
     dxx, dyy = lx - 2 * c + hx, ly - 2 * c + hy
-    if mode == "parabola":
-        offs = [torch.where(d < 0, 0.5 * (lo - hi) / d.clamp(max=-1e-12), torch.zeros_like(c))
-                for d, lo, hi in ((dxx, lx, hx), (dyy, ly, hy))]
-        return torch.stack(offs, dim=-1).clamp(-0.5, 0.5)
-    if mode != "quadratic":
-        raise ValueError(f"subpixel must be 'quadratic', 'parabola', True or False, got {mode!r}")
     gx, gy = 0.5 * (hx - lx), 0.5 * (hy - ly)
     dxy = _cross_derivative(at)
     det = dxx * dyy - dxy * dxy
@@ -162,13 +152,13 @@ def _survivors(score: torch.Tensor, scale: torch.Tensor, nms_size: int, score_ra
     h, w = score.shape[-2:]
     r = nms_size // 2
     found: list[list[tuple[torch.Tensor, torch.Tensor]]] = [[] for _ in range(score.shape[0])]
-    for a, e in row_strips(h, w, max(strip_pixels, nms_size * w)):
-        la, le = max(0, a - r), min(h, e + r)
-        norm = score[..., la:le, :] / scale.view(-1, 1, 1, 1)  # the normalised map's rows, bit for bit
+    for s in strips(h, w, max(strip_pixels, nms_size * w), r):
+        a = s.a
+        norm = score[..., s.ra : s.re, :] / scale.view(-1, 1, 1, 1)  # the normalised map's rows, bit for bit
         keep = norm >= score_ratio
         if nms_size > 1:
             keep &= strict_local_maxima(norm, nms_size)  # a position below the threshold is never kept anyway
-        keep, norm = keep[..., a - la : e - la, :], norm[..., a - la : e - la, :]
+        keep, norm = s.own(keep), s.own(norm)
         if border > 0:  # rows and columns within ``border`` of the image's sides
             keep[..., : max(0, border - a), :] = False
             keep[..., max(0, h - border - a) :, :] = False
@@ -231,13 +221,19 @@ def detect_keypoints(
         nms_size: odd NMS window (strict maxima survive).
         score_ratio: relative threshold in [0, 1).
         border: pixels removed at each image side.
-        subpixel: refine each peak: ``"quadratic"`` (or True) the 2-D Taylor step, ``"parabola"`` one parabola per
-            axis, False none (:func:`_subpixel_offsets`).
+        subpixel: refine each peak: ``"quadratic"`` (or True) the 2-D Taylor step (:func:`_subpixel_offsets`),
+            False none.
         edge_ratio: > 0 drops edge-like peaks (:func:`edge_like`) before the top-k; 0 keeps every peak.
 
     Shape:
         - score: :math:`(B, 1, H, W)`
         - Output: ``xy`` :math:`(B, N, 2)`, ``scores`` :math:`(B, N)`, ``mask`` :math:`(B, N)`
+
+    Example:
+        >>> score = torch.zeros(1, 1, 32, 32); score[0, 0, 10, 12] = 1.0; score[0, 0, 20, 5] = 0.5
+        >>> kp = detect_keypoints(score, num_features=3, nms_size=3, border=4, subpixel=False)
+        >>> kp.xy[kp.mask].tolist(), kp.scores.tolist(), kp.mask.tolist()
+        ([[12.0, 10.0], [5.0, 20.0]], [[1.0, 0.5, 0.0]], [[True, True, False]])
     """
     check_image(score, "score map", value_range=None)
     if nms_size < 1 or nms_size % 2 == 0:
@@ -246,6 +242,8 @@ def detect_keypoints(
         raise ValueError(f"num_features must be >= 1, got {num_features}")
     if not 0.0 <= score_ratio < 1.0:
         raise ValueError(f"score_ratio must be in [0, 1), got {score_ratio}")
+    if subpixel not in ("quadratic", True, False):
+        raise ValueError(f"subpixel must be 'quadratic' (or True) or False, got {subpixel!r}")
     h, w = score.shape[-2:]
     lo, hi = score.flatten(1).aminmax(dim=1)
     scale = hi.clamp_min(1e-12)  # normalize_scores' divisor
@@ -260,8 +258,7 @@ def detect_keypoints(
     mask = vals > 0
     xy = torch.stack([idx % w, idx // w], dim=-1).to(score.dtype)
     if subpixel:
-        mode = "quadratic" if subpixel is True else subpixel
-        xy = xy + _subpixel_offsets(score, idx, w, scale, mode).to(score.dtype)
+        xy = xy + _subpixel_offsets(score, idx, w, scale).to(score.dtype)
     xy = xy * mask[..., None]
     vals = vals * mask
     return Keypoints(xy, vals, mask)
@@ -321,12 +318,12 @@ def merge_levels(found: list[tuple[int, Keypoints]], sizes: list[tuple[int, int]
             level.gather(1, order) * keep)
 
 
-def keypoints_at_levels(levels: list[tuple[int, torch.Tensor]], image_size: tuple[int, int],
-                        detect: Callable[[torch.Tensor, torch.Tensor | None], Keypoints], k: int,
-                        mask: torch.Tensor | None = None) -> tuple[Keypoints, torch.Tensor]:
-    """Keypoints and level indices (B, N) from the resized images of :func:`image_levels`: ``detect(image, mask)``
-    on each level (``mask`` resized to it, nearest), then :func:`merge_levels` (one level at the image's own size:
-    its keypoints as they are). Shared by :class:`SobelNetDetector` and the onnxruntime path."""
+def detect_levels(levels: list[tuple[int, torch.Tensor]], image_size: tuple[int, int],
+                  detect: Callable[[torch.Tensor, torch.Tensor | None], Keypoints], k: int,
+                  mask: torch.Tensor | None = None) -> tuple[Keypoints, torch.Tensor]:
+    """Keypoints and each slot's level (B, N) from the levels of :func:`image_levels`: ``detect(image, mask)`` on
+    each level's image (``mask`` resized to it, nearest), then :func:`merge_levels` (one level at the image's own
+    size: its keypoints as they are). Shared by :class:`SobelNetDetector` and the onnxruntime path."""
     found, sizes = [], []
     for i, img in levels:
         m = None if mask is None else F.interpolate(mask[:, :1].float(), size=img.shape[-2:], mode="nearest")
@@ -399,42 +396,48 @@ class SobelNetDetector(nn.Module):
 
     def keypoints(self, image: torch.Tensor, mask: torch.Tensor | None = None) -> Keypoints:
         """Keypoint slots of ``image``; where ``mask`` (B,1,H,W) is zero nothing is detected."""
-        return self.keypoints_with_levels(image, mask)[0]
+        return self.detect(image, mask)[0]
 
-    def keypoints_with_levels(self, image: torch.Tensor, mask: torch.Tensor | None = None
-                              ) -> tuple[Keypoints, torch.Tensor | None]:
-        """:meth:`keypoints` and the index into ``image_scales`` of each slot's scale (None for one scale)."""
+    def detect(self, image: torch.Tensor, mask: torch.Tensor | None = None) -> tuple[Keypoints, torch.Tensor | None]:
+        """:meth:`keypoints` and each slot's level: its index into ``image_scales`` (B, N) (None for one scale)."""
+        self.check_input(image, mask)
+        return self._detect_checked(image, mask)
+
+    def _detect_checked(self, image: torch.Tensor, mask: torch.Tensor | None = None
+                        ) -> tuple[Keypoints, torch.Tensor | None]:
+        """:meth:`detect` of an image and mask that passed :meth:`check_input`."""
         if not self.multiscale:
-            self.check_mask(image, mask)
-            return self._detect(image, mask), None
-        return self.keypoints_of_levels(self.levels(image, mask), tuple(image.shape[-2:]), mask)
+            return self._detect_level(image, mask), None
+        return self.detect_levels(image_levels(image, self.conf["image_scales"]), tuple(image.shape[-2:]), mask)
 
     def levels(self, image: torch.Tensor, mask: torch.Tensor | None = None) -> list[tuple[int, torch.Tensor]]:
-        """:func:`image_levels` of ``image`` for ``image_scales``, after the checks of the image and ``mask`` (before
+        """The levels (:func:`image_levels`) of ``image`` for ``image_scales``, after :meth:`check_input` (before
         resizing: a bad image is named as the user gave it)."""
-        self.check_mask(image, mask)
-        check_image(image)
-        check_dtype(image, self.sobelnet)
+        self.check_input(image, mask)
         return image_levels(image, self.conf["image_scales"])
 
-    @staticmethod
-    def check_mask(image: torch.Tensor, mask: torch.Tensor | None) -> None:
-        """Raises unless ``mask`` is None or (B, 1, H, W) like ``image``."""
+    def check_input(self, image: torch.Tensor, mask: torch.Tensor | None = None) -> None:
+        """The checks of an image where it enters (:func:`~kornia_sobelnet.ops.check_image`: one pass over the
+        pixels; its dtype against SobelNet's) and of ``mask`` (None or (B, 1, H, W) like ``image``); the levels and
+        the networks behind them are not checked again."""
+        check_image(image)
+        check_dtype(image, self.sobelnet)
         if mask is not None and (mask.dim() != 4 or mask.shape[0] != image.shape[0]
                                  or mask.shape[-2:] != image.shape[-2:]):
             raise ValueError(f"mask must have shape {(image.shape[0], 1, *image.shape[-2:])}, got {tuple(mask.shape)}")
 
-    def keypoints_of_levels(self, levels: list[tuple[int, torch.Tensor]], image_size: tuple[int, int],
-                            mask: torch.Tensor | None = None) -> tuple[Keypoints, torch.Tensor]:
-        """:meth:`keypoints_with_levels` from the resized images of :func:`image_levels` (shared with the
-        descriptor)."""
-        return keypoints_at_levels(levels, image_size, self._detect, self.conf["num_features"], mask)
+    def detect_levels(self, levels: list[tuple[int, torch.Tensor]], image_size: tuple[int, int],
+                      mask: torch.Tensor | None = None) -> tuple[Keypoints, torch.Tensor]:
+        """:meth:`detect` from the levels of :func:`image_levels` of a checked image (shared with the
+        descriptor): :func:`detect_levels`."""
+        return detect_levels(levels, image_size, self._detect_level, self.conf["num_features"], mask)
 
-    def _detect(self, image: torch.Tensor, mask: torch.Tensor | None) -> Keypoints:
+    def _detect_level(self, image: torch.Tensor, mask: torch.Tensor | None) -> Keypoints:
+        """Keypoint slots of one level's image (checked where it entered)."""
         # never under a caller's autocast: bf16 / fp16 scores tie on plateaus, and the strict NMS drops such peaks
         self.sobelnet.exact_border = int(self.conf["border"])  # pad once only where no keypoint is taken
         with torch.autocast(device_type=image.device.type, enabled=False):
-            score = self.sobelnet(image)
+            score = self.sobelnet.forward_unchecked(image)
         if score.dtype in (torch.float16, torch.bfloat16):  # a half-precision SobelNet: coordinates need float32
             score = score.float()
         if mask is not None:
@@ -457,5 +460,5 @@ class SobelNetDetector(nn.Module):
         return keypoint_lafs(kp, self.laf_scales(kp, level), ori)
 
     def forward(self, image: torch.Tensor, mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        kp, level = self.keypoints_with_levels(image, mask)
+        kp, level = self.detect(image, mask)
         return self.lafs(kp, level, self.orientations(image, kp, level)), kp.scores

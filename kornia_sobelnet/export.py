@@ -18,16 +18,16 @@ from torch import nn
 from .detector import (
     Keypoints,
     check_image_scales,
+    detect_levels,
     detect_with_conf,
     detector_default_conf,
     image_levels,
     keypoint_laf_scales,
     keypoint_lafs,
     keypoint_orientations,
-    keypoints_at_levels,
 )
 from .errors import require_extra
-from .feature import SobelNetDesNet, describe_at_levels, describe_in_frames, single_image_features
+from .feature import SobelNetDesNet, describe_in_frames, describe_levels, single_image_features
 from .ops import ArrayLike, check_image, min_image_size, sample_descriptor_rows, sample_descriptors, to_gray_tensor
 
 __all__ = ["export_onnx", "OnnxSobelNetDesNet"]
@@ -114,10 +114,10 @@ class OnnxSobelNetDesNet:
                 return self._sample(dmap, xy)
         else:  # the multi-scale path of SobelNetDesNet (image_levels / merge_levels), with the exported networks
             levels = [(i, im.contiguous()) for i, im in image_levels(img, scales)]
-            kp, level = keypoints_at_levels(levels, size, self._detect, self.conf["num_features"])
+            kp, level = detect_levels(levels, size, self._detect, self.conf["num_features"])
 
             def describe(xy, lv):
-                return describe_at_levels(levels, xy, lv, size, self._describe, self.dim)
+                return describe_levels(levels, xy, lv, size, self._describe, self.dim)
         ori = keypoint_orientations(img, kp, level, self.conf)
         if ori is None:
             descs = describe(kp.xy, level)

@@ -60,7 +60,7 @@ def sample_pair() -> tuple[Path, Path, Path]:
 
 
 def build_feature(weights: str | None, max_keypoints: int, nms_size: int, device: str, say=print,
-                  config: str | None = None, desnet_precision: str = "auto", untrained: int | None = None,
+                  config: str | None = None, desnet_precision: str = "fp32", untrained: int | None = None,
                   threads: str | None = "auto", image_scales: tuple[float, ...] | None = None,
                   score_ratio: float | None = None, upright: bool = True) -> SobelNetDesNet:
     """The extractor a command uses: ``--weights`` folder, else packaged weights of ``config`` (default:

@@ -11,27 +11,31 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 from kornia.color import rgb_to_grayscale
+from kornia.core.check import KORNIA_CHECK_LAF
 from kornia.feature import LocalFeature, get_laf_center, get_laf_scale, laf_is_filled
 from torch import nn
 
 from .desnet import DesNet, desnet_configs
-from .detector import (Keypoints, SobelNetDetector, check_image_scales, check_upright, detector_default_conf,
-                       image_levels)
-from .ops import (ArrayLike, check_image, frame_points, image_to_level_xy, sample_descriptor_rows,
+from .detector import (Keypoints, SobelNetDetector, check_detector_conf, check_image_scales, check_upright,
+                       detector_default_conf, image_levels)
+from .ops import (ArrayLike, check_dtype, check_image, frame_points, image_to_level_xy, sample_descriptor_rows,
                   sample_descriptors, to_gray_tensor)
 from .perf import ThreadPolicy, warm_malloc
 from .sobelnet import SobelNet, sobelnet_configs
 from .weights import config_weights_name, packaged_weights
 
-__all__ = ["DesNetDescriptor", "describe_at_levels", "describe_in_frames", "SobelNetDesNet", "default_conf",
+__all__ = ["DesNetDescriptor", "describe_levels", "describe_in_frames", "SobelNetDesNet", "default_conf",
            "CONFIGS", "DEFAULT_CONFIG", "CONFIG_IMAGE_SCALES", "WIDE_BASELINE_SCALES", "AUTOCAST_DTYPES",
-           "PRECISIONS", "resolve_precision", "native_cpu_bf16"]
+           "PRECISIONS", "resolve_precision", "native_cpu_bf16", "check_conf"]
 
 #: Everything a user may set, at a glance: the detector options of :data:`detector_default_conf`, plus
-#: ``desnet_precision``: ``auto`` (default) runs DesNet under bf16 autocast on a CPU with native bf16 (AMX or
-#: AVX512-BF16: 2.4x faster DesNet, the same homography accuracy and pose AUC within the benchmark's noise,
-#: docs/benchmarks.md) and in float32 everywhere else; ``fp32`` / ``bf16`` force one (``fp32``: the same
-#: descriptors on every machine); descriptors are float32 either way; and
+#: ``desnet_precision``: ``fp32`` (default) runs DesNet in float32, so the same image gives the same descriptors on
+#: every machine (and in ONNX); ``bf16`` runs it under bf16 autocast: faster on a CPU with native bf16 (AMX or
+#: AVX512-BF16; the fast DesNet 8.6 -> 4.0 ms at 640x480 on an AMX CPU, CHANGELOG, 0.5.0), emulated and slower
+#: elsewhere, with the validation accuracy of fp32 and descriptors that match fp32 ones (docs/results.md,
+#: "Descriptor precision"); ``auto``: ``bf16`` on a CPU with native bf16, ``fp32``
+#: everywhere else (machine-dependent descriptors; the precision that ran is recorded in every feature file);
+#: descriptors are float32 either way; and
 #: ``realtime``: ``False`` (default) changes nothing in the process; ``True`` (the command line and ``bench speed``
 #: turn it on) sets the two below to ``True`` / ``"auto"`` unless they are given:
 #: ``warm_malloc``: raise glibc's dynamic mmap threshold once (:func:`kornia_sobelnet.perf.warm_malloc`, a
@@ -39,7 +43,7 @@ __all__ = ["DesNetDescriptor", "describe_at_levels", "describe_in_frames", "Sobe
 #: ``threads``: ``"auto"`` picks the CPU thread count of each call by measurement (:class:`~kornia_sobelnet.perf.
 #: ThreadPolicy`: all of ``torch.get_num_threads()`` on an idle machine, fewer when other processes load it; the
 #: caller's count is restored after each call), ``None`` leaves torch's setting alone.
-default_conf: dict[str, Any] = {**detector_default_conf, "desnet_precision": "auto", "realtime": False,
+default_conf: dict[str, Any] = {**detector_default_conf, "desnet_precision": "fp32", "realtime": False,
                                 "warm_malloc": False, "threads": None}
 
 #: Named SobelNet + DesNet architectures: the names both ``sobelnet_configs`` and ``desnet_configs`` define.
@@ -58,11 +62,11 @@ WIDE_BASELINE_SCALES: tuple[float, ...] = (1.0, 0.7071)
 
 
 #: Autocast dtype of each precision name (``desnet_precision`` here, ``--precision`` of the benchmarks).
-AUTOCAST_DTYPES: dict[str, torch.dtype | None] = {"fp32": None, "bf16": torch.bfloat16, "fp16": torch.float16}
+AUTOCAST_DTYPES: dict[str, torch.dtype | None] = {"fp32": None, "bf16": torch.bfloat16}
 
 
 #: Values of ``desnet_precision``.
-PRECISIONS: tuple[str, ...] = ("auto", "fp32", "bf16", "fp16")
+PRECISIONS: tuple[str, ...] = ("fp32", "bf16", "auto")
 
 
 @functools.cache
@@ -77,6 +81,28 @@ def resolve_precision(precision: str, device: torch.device) -> str:
     if precision != "auto":
         return precision
     return "bf16" if device.type == "cpu" and native_cpu_bf16() else "fp32"
+
+
+def check_conf(conf: dict[str, Any]) -> dict[str, Any]:
+    """:data:`default_conf` updated by ``conf`` after checking every value, in one place: one ValueError that names
+    the option, the value and what it may be (the detector's options through
+    :func:`~kornia_sobelnet.detector.check_detector_conf`). ``realtime=True`` turns ``warm_malloc`` and
+    ``threads="auto"`` on unless they are given."""
+    unknown = set(conf) - set(default_conf)
+    if unknown:
+        raise ValueError(f"unknown SobelNetDesNet options {sorted(unknown)}; known: {sorted(default_conf)}")
+    realtime = conf.get("realtime", default_conf["realtime"])
+    if realtime not in (True, False):
+        raise ValueError(f"realtime must be True or False, got {realtime!r}")
+    full = {**default_conf, "warm_malloc": bool(realtime), "threads": "auto" if realtime else None, **conf}
+    if full["desnet_precision"] not in PRECISIONS:
+        raise ValueError(f"desnet_precision must be one of {', '.join(PRECISIONS)}, got {full['desnet_precision']!r}")
+    if full["warm_malloc"] not in (True, False):
+        raise ValueError(f"warm_malloc must be True or False, got {full['warm_malloc']!r}")
+    if full["threads"] not in ("auto", None):
+        raise ValueError(f"threads must be 'auto' or None, got {full['threads']!r}")
+    detector = check_detector_conf({k: full[k] for k in detector_default_conf})
+    return {**full, **detector, "realtime": bool(realtime), "warm_malloc": bool(full["warm_malloc"])}
 
 
 def _check_config(config: str) -> None:
@@ -100,12 +126,13 @@ def single_image_features(kp: Keypoints, descs: torch.Tensor, img: torch.Tensor,
     return out
 
 
-def describe_at_levels(levels: list[tuple[int, torch.Tensor]], xy: torch.Tensor, level: torch.Tensor,
-                       image_size: tuple[int, int], describe: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
-                       dim: int) -> torch.Tensor:
+def describe_levels(levels: list[tuple[int, torch.Tensor]], xy: torch.Tensor, level: torch.Tensor,
+                    image_size: tuple[int, int], describe: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+                    dim: int) -> torch.Tensor:
     """Descriptors (B, N, ``dim``) of image points ``xy`` (B, N, 2), each from ``describe(level_image, level_xy)``
-    on its own level (``level`` (B, N), indices of :func:`~kornia_sobelnet.detector.image_levels`' levels); a level
-    without keypoints is not described. Shared by :class:`DesNetDescriptor` and the onnxruntime path."""
+    on its own level (``level`` (B, N): each point's index into the levels of
+    :func:`~kornia_sobelnet.detector.image_levels`); a level without keypoints is not described. Shared by
+    :class:`DesNetDescriptor` and the onnxruntime path."""
     out = xy.new_zeros(*xy.shape[:-1], dim)
     for i, im in levels:
         own = level == i
@@ -141,9 +168,25 @@ class DesNetDescriptor(nn.Module):
     descriptor is DesNet's map sampled at the LAF's centre and at the four points where its circle meets its axes,
     concatenated (:func:`describe_in_frames`, D = 5 x DesNet's 128).
 
+    Args:
+        desnet: the network (a random ``paper`` DesNet when None).
+        precision: ``desnet_precision`` (:data:`PRECISIONS`).
+        image_scales: the multi-scale feature's scales: each LAF is described on the level of its scale.
+        laf_scale: LAF scale of a keypoint found at image scale 1.
+        in_frames: the rotation variant's descriptor (five samples in each LAF's frame).
+
     Shape:
         - img: :math:`(B, 1, H, W)`, lafs: :math:`(B, N, 2, 3)`
         - Output: :math:`(B, N, D)`
+
+    Example:
+        >>> from kornia.feature import laf_from_center_scale_ori
+        >>> desc = DesNetDescriptor(DesNet(config="fast")).eval()
+        >>> centres = torch.tensor([[[20.0, 30.0], [60.0, 40.0]]])
+        >>> lafs = laf_from_center_scale_ori(centres, torch.full((1, 2, 1, 1), 16.0))
+        >>> d = desc(torch.rand(1, 1, 64, 96), lafs)
+        >>> d.shape, d.norm(dim=-1).round().tolist()
+        (torch.Size([1, 2, 128]), [[1.0, 1.0]])
     """
 
     def __init__(self, desnet: DesNet | None = None, precision: str = "fp32", image_scales: tuple[float, ...] = (1.0,),
@@ -158,30 +201,39 @@ class DesNetDescriptor(nn.Module):
         self.laf_scale = float(laf_scale)
 
     def describe(self, img: torch.Tensor, xy: torch.Tensor, level: torch.Tensor | None = None) -> torch.Tensor:
-        """Float32 descriptors (B, N, D) at pixel positions ``xy`` (B, N, 2), DesNet run in ``precision``; with
-        ``level`` (B, N) (:meth:`~kornia_sobelnet.detector.SobelNetDetector.keypoints_with_levels`), each keypoint is
-        described on the image resized by ``image_scales[level]``, as it was detected."""
+        """Float32 descriptors (B, N, D) at pixel positions ``xy`` (B, N, 2) of ``img`` (B, 1, H, W), DesNet run in
+        ``precision``; with ``level`` (B, N) (:meth:`~kornia_sobelnet.detector.SobelNetDetector.detect`), each
+        keypoint is described on the image resized by ``image_scales[level]``, as it was detected."""
+        check_image(img)
+        check_dtype(img, self.desnet)
+        return self._describe_checked(img, xy, level)
+
+    def _describe_checked(self, img: torch.Tensor, xy: torch.Tensor, level: torch.Tensor | None = None
+                          ) -> torch.Tensor:
         if level is None or self.image_scales == (1.0,):
             return self._describe(img, xy)
         return self.describe_levels(image_levels(img, self.image_scales), xy, level, tuple(img.shape[-2:]))
 
     def describe_levels(self, levels: list[tuple[int, torch.Tensor]], xy: torch.Tensor, level: torch.Tensor,
                         image_size: tuple[int, int]) -> torch.Tensor:
-        """:meth:`describe` from the resized images of :func:`~kornia_sobelnet.detector.image_levels`: DesNet runs
-        once per level that holds a keypoint, and each keypoint takes the descriptor of its own level."""
-        return describe_at_levels(levels, xy, level, image_size, self._describe, self.desnet.dim)
+        """:meth:`describe` from the levels of :func:`~kornia_sobelnet.detector.image_levels` of a checked image:
+        DesNet runs once per level that holds a keypoint, and each keypoint takes the descriptor of its own level
+        (:func:`describe_levels`)."""
+        return describe_levels(levels, xy, level, image_size, self._describe, self.desnet.dim)
 
     def _describe(self, img: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
+        """DesNet in ``precision`` on one (checked) level image, sampled at ``xy``."""
         amp = AUTOCAST_DTYPES[resolve_precision(self.precision, img.device)]
         sampler = sample_descriptor_rows if self.in_frames else sample_descriptors  # five points per keypoint
         if amp is None:  # float32 also under a caller's autocast: the precision asked for is the one that runs
             with torch.autocast(device_type=img.device.type, enabled=False):
-                return self.desnet.describe(img, xy, sampler)
+                return self.desnet.describe_unchecked(img, xy, sampler)
         with torch.autocast(device_type=img.device.type, dtype=amp):
-            return self.desnet.describe(img, xy, sampler).float()
+            return self.desnet.describe_unchecked(img, xy, sampler).float()
 
-    def levels_of(self, lafs: torch.Tensor) -> torch.Tensor:
-        """(B, N) index into ``image_scales`` nearest (in log scale) to each LAF's ``laf_scale / scale``."""
+    def lafs_levels(self, lafs: torch.Tensor) -> torch.Tensor:
+        """(B, N) level of each LAF: the index into ``image_scales`` nearest (in log scale) to its
+        ``laf_scale / scale``."""
         s = (self.laf_scale / get_laf_scale(lafs)[..., 0, 0].clamp_min(1e-12)).log()
         ref = s.new_tensor(self.image_scales).log()
         return (s[..., None] - ref).abs().argmin(-1)
@@ -191,24 +243,28 @@ class DesNetDescriptor(nn.Module):
         """Descriptor size: DesNet's, five times it with ``in_frames``."""
         return self.desnet.dim * (5 if self.in_frames else 1)
 
-    def describe_lafs(self, img: torch.Tensor, lafs: torch.Tensor, level: torch.Tensor | None = None,
-                      levels: list[tuple[int, torch.Tensor]] | None = None) -> torch.Tensor:
-        """Descriptors (B, N, :attr:`dim`) of ``lafs``: at their centres, or in their frames with ``in_frames``;
-        ``levels``: the resized images of :func:`~kornia_sobelnet.detector.image_levels` when already made."""
+    def _describe_lafs(self, img: torch.Tensor, lafs: torch.Tensor, level: torch.Tensor | None = None,
+                       levels: list[tuple[int, torch.Tensor]] | None = None) -> torch.Tensor:
+        """Descriptors (B, N, :attr:`dim`) of ``lafs`` on a checked ``img``: at their centres, or in their frames
+        with ``in_frames``; ``levels``: the levels of :func:`~kornia_sobelnet.detector.image_levels` when already
+        made."""
         size = tuple(img.shape[-2:])
 
         def describe(xy: torch.Tensor, lv: torch.Tensor | None) -> torch.Tensor:
             if levels is not None and lv is not None:
                 return self.describe_levels(levels, xy, lv, size)
-            return self.describe(img, xy, lv)
+            return self._describe_checked(img, xy, lv)
 
         if not self.in_frames:
             return describe(get_laf_center(lafs), level)
         return describe_in_frames(describe, lafs, level)
 
     def forward(self, img: torch.Tensor, lafs: torch.Tensor) -> torch.Tensor:
-        level = self.levels_of(lafs) if self.image_scales != (1.0,) else None
-        descs = self.describe_lafs(img, lafs, level)
+        check_image(img)
+        check_dtype(img, self.desnet)
+        KORNIA_CHECK_LAF(lafs)
+        level = self.lafs_levels(lafs) if self.image_scales != (1.0,) else None
+        descs = self._describe_lafs(img, lafs, level)
         return descs * laf_is_filled(lafs)[..., None].to(descs.dtype)
 
 
@@ -268,29 +324,20 @@ class SobelNetDesNet(LocalFeature):
         **conf: Any,
     ) -> None:
         _check_config(config)
-        check_upright(upright)
+        conf = check_conf({"num_features": num_features, "nms_size": nms_size, "score_ratio": score_ratio,
+                           "upright": upright, "image_scales": CONFIG_IMAGE_SCALES.get(config, (1.0,)), **conf})
         if sobelnet is None:
             sobelnet = SobelNet(pretrained=pretrained, config=config)
         if desnet is None:
             desnet = DesNet(pretrained=pretrained and upright, config=config)
             if pretrained and not upright:
                 desnet.load_from(config_weights_name("desnet", config, upright=False))
-        conf.setdefault("image_scales", CONFIG_IMAGE_SCALES.get(config, (1.0,)))
-        precision = conf.pop("desnet_precision", default_conf["desnet_precision"])
-        realtime = conf.pop("realtime", default_conf["realtime"])
-        if realtime not in (True, False):
-            raise ValueError(f"realtime must be True or False, got {realtime!r}")
-        warm = bool(conf.pop("warm_malloc", True if realtime else default_conf["warm_malloc"]))
-        threads = conf.pop("threads", "auto" if realtime else default_conf["threads"])
-        if threads not in ("auto", None):
-            raise ValueError(f"threads must be 'auto' or None, got {threads!r}")
-        self._thread_policy = ThreadPolicy() if threads == "auto" else None
-        detector = SobelNetDetector(sobelnet, num_features=num_features, nms_size=nms_size,
-                                    score_ratio=score_ratio, upright=upright, **conf)
-        super().__init__(detector, DesNetDescriptor(desnet, precision, detector.conf["image_scales"],
-                                                    detector.conf["laf_scale"], in_frames=not upright))
-        self.conf = {**detector.conf, "desnet_precision": precision, "realtime": bool(realtime), "warm_malloc": warm,
-                     "threads": threads}
+        self._thread_policy = ThreadPolicy() if conf["threads"] == "auto" else None
+        detector = SobelNetDetector(sobelnet, **{k: conf[k] for k in detector_default_conf})
+        super().__init__(detector, DesNetDescriptor(desnet, conf["desnet_precision"], conf["image_scales"],
+                                                    conf["laf_scale"], in_frames=not upright))
+        self.conf = conf
+        warm = conf["warm_malloc"]
         if warm:
             warm_malloc()
         self.pretrained = bool(pretrained)
@@ -354,11 +401,14 @@ class SobelNetDesNet(LocalFeature):
             net.forward_unchecked = torch.compile(net.forward_unchecked, **compile_kwargs)
         return self
 
-    @staticmethod
-    def _gray(img: torch.Tensor) -> torch.Tensor:
+    def _checked_gray(self, img: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """``img`` as gray (B, 1, H, W) (an RGB batch through :func:`kornia.color.rgb_to_grayscale`), after the one
+        check of its pixels, dtype and ``mask`` (:meth:`~kornia_sobelnet.detector.SobelNetDetector.check_input`);
+        nothing behind it checks the image again."""
         if isinstance(img, torch.Tensor) and img.dim() == 4 and img.shape[1] == 3:
             img = rgb_to_grayscale(img)
-        check_image(img)
+        self.detector.check_input(img, mask)
+        check_dtype(img, self.desnet)
         return img
 
     def _threads(self, img: torch.Tensor):
@@ -367,46 +417,73 @@ class SobelNetDesNet(LocalFeature):
             return contextlib.nullcontext()
         return self._thread_policy(img.shape[0] * img.shape[-2] * img.shape[-1])
 
-    def forward(self, img: torch.Tensor, mask: torch.Tensor | None = None):  # type: ignore[override]
-        img = self._gray(img)  # checks first: the thread policy reads the shape
+    def forward(self, img: torch.Tensor, mask: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:  # type: ignore[override]
+        """``(lafs (B, N, 2, 3), responses (B, N), descs (B, N, D))`` of ``img``, as kornia's
+        :class:`~kornia.feature.LocalFeature` gives them (detector, then the descriptor on the LAFs), in one pass:
+        the levels of a multi-scale feature are made once for both networks and the image is checked once."""
+        img = self._checked_gray(img, mask)  # checks first: the thread policy reads the shape
         with self._threads(img):
-            return super().forward(img, mask)
+            if self.scaling_coef != 1.0:  # the descriptor sees LAFs scaled by scaling_coef: kornia's two calls
+                return super().forward(img, mask)
+            kp, descs, ori, level = self._detect_describe(img, mask)
+            return self.detector.lafs(kp, level, ori), kp.scores, descs
 
     def detect_and_describe(self, img: torch.Tensor, mask: torch.Tensor | None = None
                             ) -> tuple[Keypoints, torch.Tensor]:
         """Keypoint slots and their descriptors ``(B, N, D)`` (zero where a slot is empty), in one pass."""
-        kp, descs, _ = self._detect_describe(self._gray(img), mask)
+        kp, descs, _, _ = self._detect_describe(self._checked_gray(img, mask), mask)
         return kp, descs
 
     def _detect_describe(self, img: torch.Tensor, mask: torch.Tensor | None = None
-                         ) -> tuple[Keypoints, torch.Tensor, torch.Tensor | None]:
-        """:meth:`detect_and_describe` of a checked gray image, plus the slots' orientations (None if upright)."""
-        level, levels = None, None
-        if not self.detector.multiscale:
-            kp = self.detector.keypoints(img, mask)
-        else:  # the resized images are made once for both networks
-            levels = self.detector.levels(img, mask)
-            kp, level = self.detector.keypoints_of_levels(levels, tuple(img.shape[-2:]), mask)
-        ori = self.detector.orientations(img, kp, level)
+                         ) -> tuple[Keypoints, torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+        """:meth:`detect_and_describe` of a checked gray image, plus the slots' orientations (None if upright) and
+        levels (None for one scale)."""
+        det, size = self.detector, tuple(img.shape[-2:])
+        levels = image_levels(img, det.conf["image_scales"]) if det.multiscale else None  # made once for both
+        kp, level = det._detect_checked(img, mask) if levels is None else det.detect_levels(levels, size, mask)
+        ori = det.orientations(img, kp, level)
         if ori is None:
-            descs = (self.descriptor.describe(img, kp.xy) if levels is None else
-                     self.descriptor.describe_levels(levels, kp.xy, level, tuple(img.shape[-2:])))
+            descs = (self.descriptor._describe(img, kp.xy) if levels is None else
+                     self.descriptor.describe_levels(levels, kp.xy, level, size))
         else:
-            descs = self.descriptor.describe_lafs(img, self.detector.lafs(kp, level, ori), level, levels)
-        return kp, descs * kp.mask[..., None].to(img.dtype), ori
+            descs = self.descriptor._describe_lafs(img, det.lafs(kp, level, ori), level, levels)
+        return kp, descs * kp.mask[..., None].to(img.dtype), ori, level
 
     @torch.inference_mode()
     def extract(self, image: ArrayLike, channel_order: str = "rgb") -> dict[str, torch.Tensor]:
         r"""Features of one image of any size and layout (see :func:`kornia_sobelnet.ops.to_gray_tensor`);
         ``channel_order="bgr"`` for a colour image as ``cv2.imread`` gives it.
 
+        Args:
+            image: one image: a numpy array or tensor, ``HxW``, ``HxWx3`` (numpy), ``3xHxW`` / ``1xHxW`` (torch)
+                or a batch of one; ``uint8`` (0..255) or float in [0, 1].
+            channel_order: ``"rgb"`` (kornia, PIL) or ``"bgr"`` (OpenCV) for three channels.
+
         Returns:
             ``{"keypoints": (N, 2) px (x, y), "scores": (N,), "descriptors": (N, D), "image_size": (2,) (W, H)}``
             with only the filled slots, best score first; with ``upright=False`` also ``"orientations": (N,)``
-            in degrees (kornia's LAF convention, :func:`~kornia_sobelnet.ops.centroid_orientation`).
+            in degrees (kornia's LAF convention, :func:`~kornia_sobelnet.ops.centroid_orientation`). The
+            descriptors are L2-normalised float32, DesNet run in ``desnet_precision`` (``fp32`` by default: the
+            same on every machine).
+
+        Shape:
+            - keypoints: :math:`(N, 2)`, scores: :math:`(N,)`, descriptors: :math:`(N, D)`, :math:`N \leq`
+              ``num_features``
+
+        Example:
+            >>> import numpy as np
+            >>> feat = SobelNetDesNet(pretrained=False, num_features=100).eval()
+            >>> image = np.random.default_rng(0).integers(0, 256, (96, 128, 3), dtype=np.uint8)  # as read from disk
+            >>> out = feat.extract(image)
+            >>> sorted(out), out["keypoints"].shape[1], out["descriptors"].shape[1], out["image_size"].tolist()
+            (['descriptors', 'image_size', 'keypoints', 'scores'], 2, 128, [128, 96])
+            >>> len(out["keypoints"]) == len(out["descriptors"]) <= 100
+            True
         """
         p = next(self.parameters())
         img = to_gray_tensor(image, channel_order).to(device=p.device, dtype=p.dtype)
+        img = self._checked_gray(img)  # the one check of the pixels (to_gray_tensor checked the layout)
         with self._threads(img):
-            kp, descs, ori = self._detect_describe(self._gray(img))  # checks the image
+            kp, descs, ori, _ = self._detect_describe(img)
             return single_image_features(kp, descs, img, ori)

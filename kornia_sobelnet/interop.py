@@ -87,6 +87,13 @@ def write_features_h5(path: str | Path, features: Mapping[str, Mapping], overwri
     Each value needs ``keypoints`` (N, 2), ``descriptors`` (N, D) and may have ``scores`` (N,) and ``image_size``
     (W, H); tensors or arrays. Written to a temporary file and renamed: a failure leaves no half-written file.
     For many images, one at a time as they are computed: :class:`H5FeatureWriter`.
+
+    Example:
+        >>> import tempfile, numpy as np
+        >>> path = write_features_h5(tempfile.mkdtemp() + "/features.h5", {"a.jpg": {
+        ...     "keypoints": np.zeros((3, 2)), "descriptors": np.ones((3, 4)), "image_size": np.array([64, 48])}})
+        >>> sorted(read_features_h5(path, "a.jpg")), read_features_h5(path, "a.jpg")["descriptors"].shape
+        (['descriptors', 'image_size', 'keypoints', 'scores'], (3, 4))
     """
     h5py = _extra("h5py", "HDF5 feature files")
     path = Path(path)
@@ -286,7 +293,15 @@ def read_features_h5(path: str | Path, name: str) -> dict[str, np.ndarray]:
 
 
 def write_matches_h5(path: str | Path, matches: Mapping[tuple[str, str], tuple], overwrite: bool = False) -> Path:
-    """Write ``{(name0, name1): (pairs (K, 2), num_keypoints0, scores (K,) or None)}`` into an hloc matches file."""
+    """Write ``{(name0, name1): (pairs (K, 2), num_keypoints0, scores (K,) or None)}`` into an hloc matches file.
+
+    Example:
+        >>> import tempfile, numpy as np
+        >>> pairs = {("a.jpg", "b.jpg"): (np.array([[0, 2]]), 3, None)}  # keypoint 0 of a.jpg <-> 2 of b.jpg
+        >>> path = write_matches_h5(tempfile.mkdtemp() + "/matches.h5", pairs)
+        >>> read_matches_h5(path, "a.jpg", "b.jpg")[0].tolist()
+        [[0, 2]]
+    """
     h5py = _extra("h5py", "HDF5 match files")
     path = Path(path)
     _check_new(path, overwrite)

@@ -64,10 +64,26 @@ def gaussian_kernel(radius: int, sigma_ratio: float = 0.5, device=None, dtype=to
 
 
 def _window_sum(p: torch.Tensor, kernel: torch.Tensor, padding: str) -> torch.Tensor:
+    """``sum_i w_i p_i`` over the ``kernel`` window around every point (stride 1, ``padding`` at the border).
+
+    The Gaussian kernel is an outer product ``g g^T``, so the sum is two 1-D passes of ``2r + 1`` taps on shifted
+    views (``4r + 2`` multiply-adds per point instead of ``(2r + 1)^2``, and no one-channel oneDNN convolution): the
+    same numbers to float rounding (tested). Any other kernel: one 2-D convolution."""
     r = kernel.shape[-1] // 2
     mode = "constant" if padding == "zeros" else padding
     padded = F.pad(p, (r, r, r, r), mode=mode)
-    return F.conv2d(padded, kernel[None, None].to(p))
+    kernel = kernel.to(p)
+    g = kernel[r] / kernel[r, r].sqrt()
+    if kernel.shape[0] != kernel.shape[1] or not torch.allclose(g[:, None] * g[None, :], kernel, rtol=1e-5, atol=1e-7):
+        return F.conv2d(padded, kernel[None, None])
+    h, w = p.shape[-2:]
+    rows = padded[..., :, 0:w] * g[0]
+    for i in range(1, 2 * r + 1):
+        rows = rows + padded[..., :, i : i + w] * g[i]
+    out = rows[..., 0:h, :] * g[0]
+    for i in range(1, 2 * r + 1):
+        out = out + rows[..., i : i + h, :] * g[i]
+    return out
 
 
 def gaussian_ratio(score: torch.Tensor, kernel: torch.Tensor, eps: float = 1e-8, padding: str = "reflect"
@@ -85,10 +101,11 @@ def gaussian_ratio(score: torch.Tensor, kernel: torch.Tensor, eps: float = 1e-8,
     return wc * score / (_window_sum(score, kernel, padding) + eps)
 
 
-def gaussian_score(score: torch.Tensor, kernel: torch.Tensor, eps: float = 1e-8, padding: str = "reflect"
-                   ) -> torch.Tensor:
-    r"""Gaussian score, eq. (2): the fraction of :func:`gaussian_ratio` multiplied by :math:`p_{center}`."""
-    return gaussian_ratio(score, kernel, eps, padding) * score
+def gaussian_score(score: torch.Tensor, kernel: torch.Tensor, eps: float = 1e-8, padding: str = "reflect",
+                   ratio: torch.Tensor | None = None) -> torch.Tensor:
+    r"""Gaussian score, eq. (2): the fraction of :func:`gaussian_ratio` multiplied by :math:`p_{center}`
+    (``ratio``: that fraction when already computed)."""
+    return (gaussian_ratio(score, kernel, eps, padding) if ratio is None else ratio) * score
 
 
 def corner_point_map(gauss_score: torch.Tensor, nms_size: int, mask: torch.Tensor | None = None) -> torch.Tensor:
@@ -99,8 +116,29 @@ def corner_point_map(gauss_score: torch.Tensor, nms_size: int, mask: torch.Tenso
     the mask cannot suppress a corner inside it (see the module docstring).
     """
     gs = gauss_score if mask is None else gauss_score * mask
-    peaks = gs == F.max_pool2d(gs, nms_size, stride=1, padding=nms_size // 2)
-    return (peaks & (gs > 0)).to(gauss_score.dtype)
+    return ((gs == _window_max(gs, nms_size)) & (gs > 0)).to(gauss_score.dtype)
+
+
+def _window_max(x: torch.Tensor, size: int) -> torch.Tensor:
+    """The maximum over the ``size x size`` window around every point (stride 1, the border not counted): exactly
+    ``F.max_pool2d(x, size, 1, size // 2)`` (tested), as a row pass and a column pass of running maxima by doubling
+    (``2 ceil(log2 size)`` elementwise maxima per point instead of ``size^2`` comparisons: the corner NMS windows are
+    9-17 px, 31 ms per 4 x 240 x 320 map with max_pool2d)."""
+    r = size // 2
+    x = F.pad(x, (r, r, r, r), value=float("-inf"))
+    return _running_max_1d(_running_max_1d(x, size, -1), size, -2)
+
+
+def _running_max_1d(x: torch.Tensor, size: int, dim: int) -> torch.Tensor:
+    """Max over every ``size`` consecutive entries along ``dim`` (valid positions only), from maxima over spans
+    doubled until the next would exceed ``size``; two overlapping spans then cover each window."""
+    n = x.shape[dim] - size + 1
+    m, span = x, 1
+    while 2 * span <= size:
+        length = m.shape[dim] - span
+        m = torch.maximum(m.narrow(dim, 0, length), m.narrow(dim, span, length))
+        span *= 2
+    return torch.maximum(m.narrow(dim, 0, n), m.narrow(dim, size - span, n))
 
 
 def edge_mask(image: torch.Tensor, alpha: float) -> torch.Tensor:
@@ -115,10 +153,11 @@ def masked_corner_map(corners: torch.Tensor, mask: torch.Tensor) -> torch.Tensor
     return corners * mask
 
 
-def gaussian_loss_point(score: torch.Tensor, kernel: torch.Tensor, eps: float = 1e-8, padding: str = "reflect"
-                        ) -> torch.Tensor:
-    r"""Gaussian loss of every point, eq. (5): :math:`1 - \frac{w_c p_c}{\sum_{i\in R} w_i p_i}`."""
-    return 1.0 - gaussian_ratio(score, kernel, eps, padding)
+def gaussian_loss_point(score: torch.Tensor, kernel: torch.Tensor, eps: float = 1e-8, padding: str = "reflect",
+                        ratio: torch.Tensor | None = None) -> torch.Tensor:
+    r"""Gaussian loss of every point, eq. (5): :math:`1 - \frac{w_c p_c}{\sum_{i\in R} w_i p_i}` (``ratio``: the
+    fraction of :func:`gaussian_ratio` when already computed)."""
+    return 1.0 - (gaussian_ratio(score, kernel, eps, padding) if ratio is None else ratio)
 
 
 def normalized_weights(gauss_score: torch.Tensor, corners: torch.Tensor, eps: float = 1e-8, detach: bool = True,
@@ -187,9 +226,10 @@ def cross_view_gaussian_loss(
             gs_other = gaussian_score(other_t.detach(), k, eps, padding)
             corners = corner_point_map(gs_other, nms, mask if mask_before_nms else None)
             corners = masked_corner_map(corners, mask)
-        weights = normalized_weights(gaussian_score(score, k, eps, padding), corners, eps, detach_weights,
+        ratio = gaussian_ratio(score, k, eps, padding)  # shared by eqs. (2) and (5): one window sum, not two
+        weights = normalized_weights(gaussian_score(score, k, ratio=ratio), corners, eps, detach_weights,
                                      uniform_weight)
-        total = total + gaussian_loss(gaussian_loss_point(score, k, eps, padding), weights).mean()
+        total = total + gaussian_loss(gaussian_loss_point(score, k, ratio=ratio), weights).mean()
     return total
 
 

@@ -7,7 +7,7 @@ Everything here is a pure function of tensors built on kornia's filters and geom
 from __future__ import annotations
 
 import math
-from typing import Sequence, Union
+from typing import NamedTuple, Sequence, Union
 
 import numpy as np
 import torch
@@ -31,6 +31,9 @@ __all__ = [
     "level_to_image_xy",
     "image_to_level_xy",
     "row_strips",
+    "Strip",
+    "halo_rows",
+    "strips",
     "bilinear_source_rows",
     "resize_rows",
     "pyramid_level_rows",
@@ -204,10 +207,9 @@ def pyramid_level_rows(image: torch.Tensor, scale: float, a: int, e: int) -> tor
     h, w = image.shape[-2:]
     hl, wl = pyramid_level_size(h, scale), pyramid_level_size(w, scale)
     y0, y1, _ = bilinear_source_rows(h, hl, a, e)
-    ba, be = int(y0[0]), int(y1[-1]) + 1  # blurred rows read by the resize
-    ia, ie = max(0, ba - 2), min(h, be + 2)  # image rows the blur of those reads (reflect only at the true border)
-    blurred = _binomial_blur5(image[..., ia:ie, :])[..., ba - ia : be - ia, :]
-    return resize_rows(blurred, ba, hl, wl, a, e, h)
+    rows = halo_rows(int(y0[0]), int(y1[-1]) + 1, 2, h)  # blurred rows the resize reads, and the blur's 2-row reach
+    blurred = rows.own(_binomial_blur5(image[..., rows.ra : rows.re, :]))  # reflect only at the true border
+    return resize_rows(blurred, rows.a, hl, wl, a, e, h)
 
 
 def row_strips(height: int, width: int, max_pixels: int) -> list[tuple[int, int]]:
@@ -220,6 +222,44 @@ def row_strips(height: int, width: int, max_pixels: int) -> list[tuple[int, int]
     """
     n = math.ceil(height / max(1, max_pixels // max(1, width)))
     return [(i * height // n, (i + 1) * height // n) for i in range(n)]
+
+
+class Strip(NamedTuple):
+    r"""One strip of a map computed in row strips: the rows ``[a, e)`` it owns and the rows ``[ra, re)`` it reads,
+    its owned rows plus a halo on each side, within the map. Every strip path of the package (SobelNet's strips and
+    streamed levels, the pyramid's rows, the detector's NMS, DesNet's map rows) is this one rule with its own halo:
+    compute on rows ``ra..re-1``, keep :meth:`own`; padding at a strip's inner edges only reaches the halo.
+
+    Example:
+        >>> s = halo_rows(4, 8, 2, 10)
+        >>> s, s.own(torch.arange(10.0)[2:10, None]).flatten().tolist()
+        (Strip(a=4, e=8, ra=2, re=10), [4.0, 5.0, 6.0, 7.0])
+    """
+
+    a: int
+    e: int
+    ra: int
+    re: int
+
+    def own(self, x: torch.Tensor, dim: int = -2) -> torch.Tensor:
+        """The owned rows of ``x``, a tensor that holds the rows ``ra..re-1`` along ``dim``."""
+        return x.narrow(dim, self.a - self.ra, self.e - self.a)
+
+
+def halo_rows(a: int, e: int, halo: int, height: int) -> Strip:
+    """The :class:`Strip` that owns rows ``a..e-1`` of a ``height``-row map and reads ``halo`` more on each side."""
+    return Strip(a, e, max(0, a - halo), min(height, e + halo))
+
+
+def strips(height: int, width: int, max_pixels: int, halo: int = 0) -> list[Strip]:
+    """The :func:`row_strips` of a ``height x width`` map (each owning at most ``max_pixels`` pixels), each reading
+    ``halo`` rows more on each side (:func:`halo_rows`).
+
+    Example:
+        >>> [tuple(s) for s in strips(10, 4, 16, halo=1)]
+        [(0, 3, 0, 4), (3, 6, 2, 7), (6, 10, 5, 10)]
+    """
+    return [halo_rows(a, e, halo, height) for a, e in row_strips(height, width, max_pixels)]
 
 
 def _running_max(x: torch.Tensor, n: int, dim: int) -> torch.Tensor:

@@ -16,12 +16,13 @@ from .ops import (
     check_image,
     fused_conv,
     graph_capture,
+    halo_rows,
     image_pyramid,
     pyramid_level_rows,
     pyramid_level_size,
     resize_rows,
-    row_strips,
     sobel_magnitude,
+    strips,
 )
 from .weights import PretrainedMixin, config_weights_name, resolve_config
 
@@ -33,9 +34,6 @@ sobelnet_default_conf: dict[str, Any] = {
     "channels": 8,
     "num_layers": 3,
     "kernel_size": 5,
-    "share_weights": False,  # one conv stack per level, as the colours of Fig. 1 suggest
-    "activation": "softplus",  # non-negative score: softplus | sigmoid
-    "padding": "reflect",  # conv padding: reflect (flat image -> flat map) | zeros (border artefacts, see below)
     "tile_pixels": 1 << 19,  # larger images: full-resolution level + head in row strips of at most this many pixels
     # (same result to float rounding, linear time in the pixel count: see logits_unchecked); 0 = never
     "stream_pixels": 1 << 24,  # larger images (16.7 MP) run every level, the pyramid included, in row strips of
@@ -44,14 +42,19 @@ sobelnet_default_conf: dict[str, Any] = {
 
 #: Named architectures (overrides of :data:`sobelnet_default_conf`): ``paper`` is Fig. 1 / Table IV; ``fast`` is the
 #: light configuration chosen by the speed / accuracy benchmark of docs/benchmarks.md (3x3 kernels, 4 channels, two
-#: convolutions per level: 0.11 instead of 1.89 GMACs at 640x480). Zero padding was tried for ``fast`` and dropped:
-#: training learns huge responses along the image border, and the per-image max normalisation then removes every
-#: inner keypoint.
+#: convolutions per level: 0.11 instead of 1.89 GMACs at 640x480). Every SobelNet has one conv stack per level (the
+#: colours of Fig. 1), reflect padding and a softplus score.
 sobelnet_configs: dict[str, dict[str, Any]] = {
     "paper": {},
     "fast": {"kernel_size": 3, "channels": 4, "num_layers": 2},
 }
 
+
+#: Options of earlier versions' ablations, removed from the network (their measurements: docs/training.md): a weights
+#: file that records one at this value loads as before; any other value was an ablation network and is refused.
+#: Zero padding learnt huge responses along the image border (the per-image max normalisation then removed every
+#: inner keypoint), a sigmoid score saturated and tied the peaks, one stack shared by the levels was not kept.
+RETIRED_OPTIONS: dict[str, Any] = {"share_weights": False, "activation": "softplus", "padding": "reflect"}
 
 #: Pixels from the image border within which the level stacks may pad once instead of per convolution
 #: (:meth:`SobelNet.pads_once`): the detector's default ``border``, where no keypoint is taken.
@@ -64,11 +67,11 @@ class _LevelBlock(nn.Sequential):
     Reflect padding: a flat image gives a flat score map (no border artefacts that NMS would turn into keypoints).
     """
 
-    def __init__(self, channels: int, num_layers: int, kernel_size: int, padding: str = "reflect") -> None:
+    def __init__(self, channels: int, num_layers: int, kernel_size: int) -> None:
         layers: list[nn.Module] = []
         c_in = 1
         for _ in range(num_layers):
-            layers += [nn.Conv2d(c_in, channels, kernel_size, padding=kernel_size // 2, padding_mode=padding),
+            layers += [nn.Conv2d(c_in, channels, kernel_size, padding=kernel_size // 2, padding_mode="reflect"),
                        nn.ReLU(inplace=True)]
             c_in = channels
         super().__init__(*layers)
@@ -100,19 +103,15 @@ class SobelNet(PretrainedMixin, nn.Module):
 
     default_conf = sobelnet_default_conf
     weights_name = "sobelnet"
+    retired_options = RETIRED_OPTIONS
 
     def __init__(self, pretrained: bool = False, config: str = "paper", **conf: Any) -> None:
         super().__init__()
         self.conf = resolve_config(sobelnet_configs, config, sobelnet_default_conf, conf, "SobelNet")
         self.conf["scales"] = tuple(float(s) for s in self.conf["scales"])
-        if self.conf["activation"] not in ("softplus", "sigmoid"):
-            raise ValueError(f"activation must be 'softplus' or 'sigmoid', got {self.conf['activation']!r}")
-        if self.conf["padding"] not in ("reflect", "zeros"):
-            raise ValueError(f"padding must be 'reflect' or 'zeros', got {self.conf['padding']!r}")
-        c, n, k, pad = self.conf["channels"], self.conf["num_layers"], self.conf["kernel_size"], self.conf["padding"]
-        n_blocks = 1 if self.conf["share_weights"] else len(self.conf["scales"])
-        self.levels = nn.ModuleList([_LevelBlock(c, n, k, pad) for _ in range(n_blocks)])
-        self.head = nn.Conv2d(c, 1, k, padding=k // 2, padding_mode=pad)
+        c, n, k = self.conf["channels"], self.conf["num_layers"], self.conf["kernel_size"]
+        self.levels = nn.ModuleList([_LevelBlock(c, n, k) for _ in self.conf["scales"]])
+        self.head = nn.Conv2d(c, 1, k, padding=k // 2, padding_mode="reflect")
         # channels_last runs oneDNN's 8-channel convolutions ~1.4x faster on CPU, same result (docs/benchmarks.md);
         # set_channels_last(False) restores the default layout (e.g. for export)
         self.set_channels_last(True)
@@ -134,9 +133,10 @@ class SobelNet(PretrainedMixin, nn.Module):
         check_dtype(image, self)
         return self.logits_unchecked(image)
 
-    def activate(self, logits: torch.Tensor) -> torch.Tensor:
-        """The final activation: softplus (default) or sigmoid."""
-        return torch.sigmoid(logits) if self.conf["activation"] == "sigmoid" else F.softplus(logits)
+    @staticmethod
+    def activate(logits: torch.Tensor) -> torch.Tensor:
+        """The final activation: softplus, a non-negative score."""
+        return F.softplus(logits)
 
     def logits_unchecked(self, image: torch.Tensor) -> torch.Tensor:
         """The score map before the activation. The coarse levels are computed whole, upsampled and summed; the
@@ -167,19 +167,18 @@ class SobelNet(PretrainedMixin, nn.Module):
         (channels_last: faster oneDNN kernels).
 
         Where the stack's reach is small (:meth:`pads_once`: the ``fast`` SobelNet) the Sobel magnitude is padded
-        once (``padding`` mode, by the stack's whole reach ``num_layers * k // 2``) and every convolution is then
+        once (reflect, by the stack's whole reach ``num_layers * k // 2``) and every convolution is then
         "valid": the same numbers as padding before each convolution everywhere but within that reach of the
         border (tested), which the detector's default 8 px ``border`` removes, and one pad of one channel instead
         of one of ``channels`` per layer; at CPU float32 inference each ReLU runs inside its convolution
         (:func:`~kornia_sobelnet.ops.fused_conv`): the fast SobelNet 22.6 -> 20.1 ms at 538x403 on 2 threads. Otherwise
         (the ``paper`` SobelNet, whose reach would touch keypoints) each convolution pads itself, as trained."""
-        block = self.levels[0 if self.conf["share_weights"] else i]
+        block = self.levels[i]
         if not self.pads_once():
             return block(sobel_magnitude(level).contiguous(memory_format=self._memory_format))
         convs = [m for m in block if isinstance(m, nn.Conv2d)]
         reach = sum(c.padding[0] for c in convs)
-        mode = "constant" if self.conf["padding"] == "zeros" else self.conf["padding"]
-        x = F.pad(sobel_magnitude(level), [reach] * 4, mode=mode).contiguous(memory_format=self._memory_format)
+        x = F.pad(sobel_magnitude(level), [reach] * 4, mode="reflect").contiguous(memory_format=self._memory_format)
         fuse = can_fuse(x, block)
         for conv in convs:
             x = fused_conv(x, conv, relu=True, padding=0) if fuse else F.relu(
@@ -207,9 +206,8 @@ class SobelNet(PretrainedMixin, nn.Module):
     def _feature_rows(self, i: int, level: torch.Tensor, fa: int, fe: int) -> torch.Tensor:
         """Rows ``fa..fe-1`` of level ``i``'s features, from the level rows they read (``halo`` around them):
         padding at the slice's inner edges only reaches the halo rows, which are cropped."""
-        halo = self._margins()[1]
-        la, le = max(0, fa - halo), min(level.shape[-2], fe + halo)
-        return self._features(i, level[..., la:le, :])[..., fa - la : fe - la, :]
+        rows = halo_rows(fa, fe, self._margins()[1], level.shape[-2])
+        return rows.own(self._features(i, level[..., rows.ra : rows.re, :]))
 
     def _strip_logits(self, full: list, coarse: torch.Tensor | None, h: int, w: int, tile: int) -> torch.Tensor:
         """The full-resolution level and the head for row strips of ~``tile`` pixels, concatenated: the same
@@ -221,14 +219,13 @@ class SobelNet(PretrainedMixin, nn.Module):
         extra feature rows; padding at a strip's inner edges only reaches those extra rows, which are cropped."""
         r, _ = self._margins()
         out = _StripOutput()
-        for a, e in row_strips(h, w, tile):
-            fa, fe = max(0, a - r), min(h, e + r)  # feature rows the head needs
+        for s in strips(h, w, tile, r):  # the head reads r feature rows around its own
             feats = None
             for i, level in full:
-                feats = _accumulate(feats, self._feature_rows(i, level, fa, fe))
+                feats = _accumulate(feats, self._feature_rows(i, level, s.ra, s.re))
             if coarse is not None:
-                feats = _accumulate(feats, coarse[..., fa:fe, :])
-            out.add(self.head(feats)[..., a - fa : e - fa, :], a, h)
+                feats = _accumulate(feats, coarse[..., s.ra : s.re, :])
+            out.add(s.own(self.head(feats)), s.a, h)
         return out.result()
 
     def _streamed_logits(self, image: torch.Tensor, tile: int) -> torch.Tensor:
@@ -242,8 +239,8 @@ class SobelNet(PretrainedMixin, nn.Module):
         h, w = image.shape[-2:]
         r, halo = self._margins()
         out = _StripOutput()
-        for a, e in row_strips(h, w, tile):
-            fa, fe = max(0, a - r), min(h, e + r)  # feature rows the head needs
+        for strip in strips(h, w, tile, r):  # the head reads r feature rows around its own
+            fa, fe = strip.ra, strip.re
             feats = None
             for i, s in enumerate(self.conf["scales"]):
                 if math.isclose(s, 1.0):
@@ -251,19 +248,19 @@ class SobelNet(PretrainedMixin, nn.Module):
                 else:
                     hl = pyramid_level_size(h, s)
                     y0, y1, _ = bilinear_source_rows(hl, h, fa, fe)
-                    ca, ce = int(y0[0]), int(y1[-1]) + 1  # level rows the upsampling reads
-                    la, le = max(0, ca - halo), min(hl, ce + halo)
-                    f = self._features(i, pyramid_level_rows(image, s, la, le))[..., ca - la : ce - la, :]
-                    f = resize_rows(f.contiguous(), ca, h, w, fa, fe, hl).contiguous(memory_format=self._memory_format)
+                    rows = halo_rows(int(y0[0]), int(y1[-1]) + 1, halo, hl)  # level rows the upsampling reads
+                    f = rows.own(self._features(i, pyramid_level_rows(image, s, rows.ra, rows.re)))
+                    f = resize_rows(f.contiguous(), rows.a, h, w, fa, fe, hl).contiguous(
+                        memory_format=self._memory_format)
                 feats = _accumulate(feats, f)
-            out.add(self.head(feats)[..., a - fa : e - fa, :], a, h)
+            out.add(strip.own(self.head(feats)), strip.a, h)
         return out.result()
 
     def macs(self, height: int = 480, width: int = 640) -> int:
         """Multiply-accumulates of the convolutions for one ``height x width`` image (Table IV counts these)."""
         total = 0
         for i, s in enumerate(self.conf["scales"]):
-            block = self.levels[0 if self.conf["share_weights"] else i]
+            block = self.levels[i]
             hl, wl = (height, width) if math.isclose(s, 1.0) else (int(height * s), int(width * s))
             total += sum(_conv_macs(m, hl * wl) for m in block if isinstance(m, nn.Conv2d))
         return total + _conv_macs(self.head, height * width)

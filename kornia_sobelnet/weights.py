@@ -106,14 +106,21 @@ class PretrainedMixin:
 
     default_conf: dict[str, Any] = {}
     weights_name: str = ""
+    #: options a weights file of an earlier version may record: (name, the one value still built)
+    retired_options: dict[str, Any] = {}
 
     @classmethod
     def from_pretrained(cls, path: str | Path | None = None):
         """Build the network from a weights file (default: the packaged one), architecture included."""
         src = path if path is not None else cls.weights_name
         data = load_weights(src)
+        config = dict(data.get("config", {}))
+        for key, kept in cls.retired_options.items():
+            if key in config and config.pop(key) != kept:
+                raise InvalidWeightsError(f"{src} holds a {cls.__name__} trained with {key}={data['config'][key]!r}, "
+                                          f"an ablation option that version 0.5.0 removed (only {kept!r} remains)")
         try:
-            net = cls(**{k: v for k, v in data.get("config", {}).items() if k in cls.default_conf})
+            net = cls(**{k: v for k, v in config.items() if k in cls.default_conf})
             net.load_state_dict(data["state_dict"], strict=True)
         except (RuntimeError, ValueError, TypeError) as e:
             first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__

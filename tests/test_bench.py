@@ -405,3 +405,65 @@ def test_score_ratio_option_reaches_the_detector(tmp_path):
     loose = build_extractor("sobelnet", 2048, nms_size=3)(img).keypoints.shape[0]
     strict = build_extractor("sobelnet", 2048, nms_size=3, score_ratio=0.5)(img).keypoints.shape[0]
     assert 0 < strict < loose
+
+
+def test_equal_count_caps_each_image_at_the_references_count(tmp_path):
+    """``--equal-count sift``: every other method is evaluated again with, per image, its best-scoring keypoints up
+    to the number SIFT returned on that image (and never more than it has)."""
+    from kornia_sobelnet.bench.extractors import Extractor
+    from kornia_sobelnet.bench.homography import equal_count_name, evaluate_homography
+
+    root = TestHomographyMetrics._make_dataset(tmp_path / "data")
+    pairs = read_sequences(root)
+    rng = np.random.default_rng(0)
+
+    def method(n_for):
+        def fn(image):
+            n = n_for(image)
+            xy = torch.from_numpy(rng.random((n, 2)) * [image.shape[1] - 1, image.shape[0] - 1]).float()
+            return Features(xy, torch.nn.functional.normalize(torch.randn(n, 8), dim=1), torch.rand(n))
+        return fn
+
+    ref = Extractor("ref", method(lambda im: 5 + int(im.sum()) % 7))  # a count of its own on each image
+    ours = Extractor("ours", method(lambda im: 40))
+    results = evaluate_homography([ours, ref], pairs, progress=False, equal_count="ref")
+    by = {}
+    for r in results:
+        by.setdefault(r.method, []).append(r)
+    assert set(by) == {"ref", "ours", equal_count_name("ours", "ref")}
+    assert [r.pair for r in by["ours@ref-count"]] == [r.pair for r in by["ref"]]
+    for capped, plain, reference in zip(by["ours@ref-count"], by["ours"], by["ref"]):  # identical images, H = I:
+        assert plain.kpts == 40 and capped.kpts == reference.kpts < 12  # every keypoint is in the shared view
+    f = Features(torch.rand(10, 2), torch.rand(10, 4), torch.arange(10.0))
+    assert f.best(3).scores.tolist() == [9.0, 8.0, 7.0] and f.best(20) is f
+    with pytest.raises(ValueError, match="not among the methods"):
+        evaluate_homography([ours], pairs, progress=False, equal_count="sift")
+
+
+def test_cross_method_extracts_the_first_image_of_each_pair_with_its_other_setting(tmp_path):
+    """``sobelnet-bf16-vs-fp32``: a pair's first image through DesNet in bf16, its second in float32."""
+    ex = build_extractor("sobelnet-bf16-vs-fp32", 100, nms_size=5)
+    img = (np.random.default_rng(0).random((96, 128, 3)) * 255).astype(np.uint8)
+    first, second = ex(img, first=True), ex(img)
+    plain_bf16 = build_extractor("sobelnet-fast-bf16", 100, nms_size=5)(img)
+    plain_fp32 = build_extractor("sobelnet-fast", 100, nms_size=5)(img)
+    assert torch.equal(first.keypoints, second.keypoints)  # SobelNet runs float32 in both
+    assert torch.equal(first.descriptors, plain_bf16.descriptors)
+    assert torch.equal(second.descriptors, plain_fp32.descriptors)
+    assert not torch.equal(first.descriptors, second.descriptors)
+
+
+def test_train_step_times_each_stage(tmp_path):
+    """``bench train-step``: one row per stage and architecture, data and step times measured apart."""
+    pytest.importorskip("hydra")
+    from pathlib import Path
+
+    conf = Path(__file__).resolve().parents[1] / "conf"
+    assert main(["bench", "train-step", "--stages", "detector,descriptor", "--archs", "fast", "--steps", "1",
+                 "--conf", str(conf), "--override", "data.crop=[96,128]", "--override", "data.batch_size=2",
+                 "--threads", "1", "--out", str(tmp_path), "--no-progress"]) == 0
+    rows = json.loads((tmp_path / "train_step.json").read_text())["rows"]
+    assert [(r["method"], r["mode"]) for r in rows] == [("detector", "fast"), ("descriptor", "fast")]
+    assert all(r["step_s"] > 0 and r["data_s"] > 0 and r["total_s"] == r["data_s"] + r["step_s"] for r in rows)
+    assert rows[0]["crop"] == [96, 128] and rows[0]["batch_size"] == 2
+    assert main(["bench", "train-step", "--conf", str(tmp_path), "--out", str(tmp_path)]) == 2  # no train.yaml

@@ -112,3 +112,23 @@ class TestSampler:
         with pytest.raises(ValueError, match="sampling mode"):
             sample_positions(torch.zeros(5, 5), torch.ones(5, 5), mode="grid")
         assert greedy_min_distance(torch.zeros(0, 2), 5, 7.0).numel() == 0
+
+    def test_greedy_spacing_equals_the_full_distance_matrix_rule(self):
+        """The O(n K) greedy spacing takes the indices of the K x K distance-matrix rule it replaced."""
+        import numpy as np
+
+        def full_matrix(xy, n, md):
+            d = torch.cdist(xy.double(), xy.double()).numpy() < md
+            blocked, keep = np.zeros(xy.shape[0], dtype=bool), []
+            for i in range(xy.shape[0]):
+                if not blocked[i]:
+                    keep.append(i)
+                    if len(keep) == n:
+                        break
+                    blocked |= d[i]
+            return keep
+
+        g = torch.Generator().manual_seed(0)
+        for k, n, md in ((4096, 40, 7.0), (500, 40, 7.0), (300, 1000, 12.0), (50, 40, 0.5)):
+            xy = torch.randint(0, 200, (k, 2), generator=g).float()  # pixel positions: exact distances
+            assert greedy_min_distance(xy, n, md).tolist() == full_matrix(xy, n, md)

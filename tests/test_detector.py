@@ -29,7 +29,7 @@ class TestDetectKeypoints:
         assert detect_keypoints(s2, 5, 1, border=4).mask.sum() == 4
         assert detect_keypoints(s2, 5, 3, border=4).mask.sum() == 3
 
-    def test_subpixel_parabola(self):
+    def test_subpixel_separable_peak(self):
         s = torch.zeros(1, 1, 32, 32)
         s[0, 0, 16, 15:18] = torch.tensor([0.5, 1.0, 0.75])  # parabola vertex at x = 16 + 0.125/0.75
         s[0, 0, 15:18, 16] = torch.tensor([0.5, 1.0, 0.5])
@@ -38,17 +38,16 @@ class TestDetectKeypoints:
 
     def test_subpixel_quadratic_recovers_a_tilted_peak(self):
         """A 2-D quadratic peak with a cross term: the Newton step finds its vertex exactly (central differences
-        are exact for quadratics); one parabola per axis, which ignores the cross term, does not."""
+        are exact for quadratics); a parabola per axis, which ignores the cross term, would miss it by 0.1 px."""
         y, x = torch.meshgrid(torch.arange(32.0), torch.arange(32.0), indexing="ij")
         x0, y0 = 16.3, 15.8
         s = (10.0 - (x - x0) ** 2 - 0.8 * (y - y0) ** 2 - 0.9 * (x - x0) * (y - y0)).clamp_min(0)[None, None]
         quad = detect_keypoints(s, 1, 3, border=2, subpixel="quadratic").xy[0, 0]
-        para = detect_keypoints(s, 1, 3, border=2, subpixel="parabola").xy[0, 0]
         torch.testing.assert_close(quad, torch.tensor([x0, y0]), atol=1e-4, rtol=0)
-        assert (para - torch.tensor([x0, y0])).norm() > 0.1
         assert torch.equal(detect_keypoints(s, 1, 3, border=2, subpixel=True).xy, quad[None, None])
-        with pytest.raises(ValueError, match="subpixel"):
-            detect_keypoints(s, 1, 3, border=2, subpixel="cubic")
+        for removed in ("cubic", "parabola"):  # parabola: an ablation of 0.1.x, removed in 0.5.0
+            with pytest.raises(ValueError, match="subpixel"):
+                detect_keypoints(s, 1, 3, border=2, subpixel=removed)
 
     def test_edge_ratio_drops_ridges_keeps_blobs(self):
         """SIFT's principal-curvature test on the score map: a peak on a long ridge is edge-like, a round one not."""

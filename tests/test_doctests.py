@@ -6,7 +6,8 @@ import importlib
 import pytest
 
 MODULES = ["kornia_sobelnet", "kornia_sobelnet.ops", "kornia_sobelnet.perf", "kornia_sobelnet.sobelnet",
-           "kornia_sobelnet.desnet", "kornia_sobelnet.detector", "kornia_sobelnet.feature"]
+           "kornia_sobelnet.desnet", "kornia_sobelnet.detector", "kornia_sobelnet.feature", "kornia_sobelnet.matching",
+           "kornia_sobelnet.collection"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -116,16 +116,22 @@ def test_compile_networks_same_output():
 
 
 def test_desnet_precision_auto(monkeypatch):
-    """``auto`` is bf16 on a CPU with native bf16, fp32 elsewhere (and on GPUs); descriptors are float32 either way."""
+    """The default is fp32 on every CPU (the same descriptors whether or not it has native bf16); ``auto`` is bf16 on
+    a CPU with native bf16, fp32 elsewhere (and on GPUs); descriptors are float32 either way."""
     from kornia_sobelnet import feature
 
     assert feature.resolve_precision("fp32", torch.device("cpu")) == "fp32"
     assert feature.resolve_precision("auto", torch.device("cuda")) == "fp32"
     ref = SobelNetDesNet(pretrained=False, num_features=64, nms_size=5).eval()
-    assert ref.conf["desnet_precision"] == "auto"
+    assert ref.conf["desnet_precision"] == feature.default_conf["desnet_precision"] == "fp32"
     img = torch.rand(1, 1, 96, 128)
     xy = torch.rand(1, 20, 2) * 90
     with torch.inference_mode():
+        default = {}
+        for native in (True, False):  # the default does not follow the CPU
+            monkeypatch.setattr(feature, "native_cpu_bf16", lambda native=native: native)
+            default[native] = ref.descriptor.describe(img, xy)
+        assert torch.equal(default[True], default[False])
         out = {}
         ref.descriptor.precision = "auto"
         for native in (True, False):
@@ -139,8 +145,10 @@ def test_desnet_precision_auto(monkeypatch):
     torch.testing.assert_close(out[True], out["bf16"], atol=0, rtol=0)
     torch.testing.assert_close(out[False], out["fp32"], atol=0, rtol=0)
     assert not torch.equal(out["bf16"], out["fp32"])
-    with pytest.raises(ValueError, match="desnet_precision must be one of auto"):
-        SobelNetDesNet(pretrained=False, desnet_precision="int8")
+    torch.testing.assert_close(default[True], out["fp32"], atol=0, rtol=0)
+    for bad in ("int8", "fp16"):  # fp16: an ablation of 0.1.x, removed in 0.5.0
+        with pytest.raises(ValueError, match="desnet_precision must be one of fp32, bf16, auto"):
+            SobelNetDesNet(pretrained=False, desnet_precision=bad)
 
 
 def test_a_callers_autocast_changes_nothing():
@@ -183,3 +191,35 @@ def test_the_options_table_in_the_docs_is_default_conf():
     table = {k.strip().strip("`"): v.strip().strip("`") for k, v in rows}
     assert list(table) == list(default_conf)
     assert table == {k: repr(v) for k, v in default_conf.items()}
+
+
+@pytest.mark.parametrize("conf", [{}, {"image_scales": (1.0, 0.7071)}, {"upright": False}])
+def test_the_image_is_checked_once(monkeypatch, conf):
+    """``extract()``, ``forward()`` and ``detect_and_describe()`` check the image's pixels once, where it enters
+    (each check is a pass over the pixels; 0.4.0 made three to five on the way through the detector, SobelNet,
+    the descriptor and DesNet), and a bad image is still named as the user gave it."""
+    import numpy as np
+
+    from kornia_sobelnet import desnet, detector, feature, ops, sobelnet
+
+    seen = []
+    real = ops.check_image
+
+    def counting(image, name="image", *args, **kwargs):
+        seen.append((name, tuple(image.shape)))
+        return real(image, name, *args, **kwargs)
+
+    for module in (ops, sobelnet, desnet, detector, feature):
+        monkeypatch.setattr(module, "check_image", counting)
+    feat = SobelNetDesNet(pretrained=False, num_features=64, **conf).eval()
+    img = torch.rand(1, 1, 96, 128)
+    u8 = (img[0, 0].numpy() * 255).astype(np.uint8)
+    with torch.inference_mode():
+        for run in (lambda: feat.extract(u8), lambda: feat(img), lambda: feat.detect_and_describe(img)):
+            seen.clear()
+            run()
+            assert [s for s in seen if s[0] == "image"] == [("image", (1, 1, 96, 128))]
+        with pytest.raises(ValueError, match="NaN"):
+            feat(torch.full((1, 1, 96, 128), float("nan")))
+        with pytest.raises(ValueError, match="mask must have shape"):
+            feat(img, torch.ones(1, 1, 10, 10))

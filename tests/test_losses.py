@@ -220,3 +220,38 @@ def test_similarity_distillation_loss():
     assert s0.grad is not None and torch.isfinite(s0.grad).all()
     with pytest.raises(ValueError, match="one"):
         similarity_distillation_loss(torch.zeros(3, 3), torch.zeros(4, 4))
+
+
+@pytest.mark.parametrize("padding", ["reflect", "zeros"])
+@pytest.mark.parametrize("radius", [4, 8])
+def test_separable_window_sums_equal_the_2d_convolution(padding, radius):
+    """The Gaussian window sums run as two 1-D passes: the numbers (and gradients) of the 2-D convolution."""
+    import torch.nn.functional as F
+
+    from kornia_sobelnet.losses import _window_sum, gaussian_kernel
+
+    torch.manual_seed(0)
+    k = gaussian_kernel(radius)
+    p = torch.rand(2, 1, 40, 56, requires_grad=True)
+    mode = "constant" if padding == "zeros" else padding
+    ref = F.conv2d(F.pad(p, (radius,) * 4, mode=mode), k[None, None])
+    got = _window_sum(p, k, padding)
+    torch.testing.assert_close(got, ref, atol=1e-5, rtol=1e-5)
+    w = torch.rand_like(ref)
+    (g_ref,) = torch.autograd.grad((ref * w).sum(), p)
+    (g_got,) = torch.autograd.grad((got * w).sum(), p)
+    torch.testing.assert_close(g_got, g_ref, atol=1e-5, rtol=1e-5)
+    box = torch.ones(5, 5)
+    box[0, 0] = 0.0  # not an outer product: the 2-D convolution
+    torch.testing.assert_close(_window_sum(p, box, padding), F.conv2d(F.pad(p, (2,) * 4, mode=mode), box[None, None]))
+
+
+@pytest.mark.parametrize("size", [1, 3, 5, 9, 13, 17, 33])
+def test_separable_window_max_is_max_pool(size):
+    import torch.nn.functional as F
+
+    from kornia_sobelnet.losses import _window_max
+
+    x = torch.rand(2, 1, 37, 50)
+    x[0, 0, 5:9, 5:9] = 2.0  # plateaus: ties
+    assert torch.equal(_window_max(x, size), F.max_pool2d(x, size, stride=1, padding=size // 2))

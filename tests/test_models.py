@@ -12,10 +12,9 @@ class TestNamedConfigs:
         assert set(sobelnet_configs) == set(desnet_configs) == {"paper", "fast"}
         paper, fast = SobelNet(config="paper"), SobelNet(config="fast")
         assert paper.conf == SobelNet().conf  # paper is the default architecture
-        assert (fast.conf["kernel_size"], fast.conf["channels"], fast.conf["num_layers"], fast.conf["padding"]) == (
-            3, 4, 2, "reflect")
+        assert (fast.conf["kernel_size"], fast.conf["channels"], fast.conf["num_layers"]) == (3, 4, 2)
+        assert fast.head.padding_mode == "reflect" and len(fast.levels) == len(fast.conf["scales"])
         assert fast.macs() < 0.15 * paper.macs()
-        assert SobelNet(config="fast", padding="zeros").head.padding_mode == "zeros"
         dp, df = DesNet(config="paper"), DesNet(config="fast")
         assert (df.stride, df.dim) == (dp.stride, dp.dim) == (8, 128)  # same descriptor interface
         assert df.macs() < 0.25 * dp.macs()
@@ -31,10 +30,27 @@ class TestNamedConfigs:
             SobelNet(config="tiny")
         with pytest.raises(ValueError, match="unknown DesNet config"):
             DesNet(config="tiny")
-        with pytest.raises(ValueError, match="padding must be"):
-            SobelNet(padding="circular")
+        for removed in ({"padding": "zeros"}, {"share_weights": True}, {"activation": "sigmoid"}):
+            with pytest.raises(ValueError, match=f"unknown SobelNet options \\['{next(iter(removed))}'\\]"):
+                SobelNet(**removed)  # ablation options of 0.1.x, removed from the network in 0.5.0
         with pytest.raises(ValueError, match="unknown config 'tiny'"):
             SobelNetDesNet(pretrained=False, config="tiny")
+
+    def test_weights_that_record_removed_ablation_options(self, tmp_path):
+        """A weights file of an earlier version records share_weights / activation / padding: at the value the
+        network still has it loads (the shipped files do); at another it was an ablation network and is refused."""
+        from kornia_sobelnet.errors import InvalidWeightsError
+        from kornia_sobelnet.weights import load_weights, save_weights
+
+        net = SobelNet(config="fast")
+        old = {**net.conf, "share_weights": False, "activation": "softplus", "padding": "reflect"}
+        loaded = SobelNet.from_pretrained(save_weights(tmp_path / "old.pth", net.state_dict(), old))
+        assert loaded.conf == net.conf
+        assert "share_weights" in load_weights("sobelnet_fast")["config"]  # the shipped file is such a file
+        for key, value in (("share_weights", True), ("activation", "sigmoid"), ("padding", "zeros")):
+            path = save_weights(tmp_path / f"{key}.pth", net.state_dict(), {**old, key: value})
+            with pytest.raises(InvalidWeightsError, match=f"trained with {key}={value!r}.*removed"):
+                SobelNet.from_pretrained(path)
 
     def test_local_feature_of_each_config(self):
         for config in ("paper", "fast"):
@@ -153,8 +169,7 @@ def test_channels_last_is_the_same_computation():
 class TestRowStrips:
     """Large images run SobelNet's full-resolution level and head in row strips (``tile_pixels``): same output."""
 
-    @pytest.mark.parametrize("config, conf", [("fast", {}), ("paper", {}), ("fast", {"share_weights": True}),
-                                              ("fast", {"padding": "zeros"}), ("fast", {"scales": (0.5, 1.0)})])
+    @pytest.mark.parametrize("config, conf", [("fast", {}), ("paper", {}), ("fast", {"scales": (0.5, 1.0)})])
     @pytest.mark.parametrize("shape", [(2, 1, 97, 131), (1, 1, 240, 320)])
     def test_strips_equal_the_whole_image(self, config, conf, shape):
         torch.manual_seed(0)
@@ -204,8 +219,7 @@ class TestRowStrips:
 class TestStreaming:
     """Above ``stream_pixels`` every SobelNet level, the pyramid included, runs in row strips (bounded memory)."""
 
-    @pytest.mark.parametrize("config, conf", [("fast", {}), ("paper", {}), ("fast", {"share_weights": True}),
-                                              ("fast", {"padding": "zeros"}), ("fast", {"scales": (0.5, 1.0)})])
+    @pytest.mark.parametrize("config, conf", [("fast", {}), ("paper", {}), ("fast", {"scales": (0.5, 1.0)})])
     @pytest.mark.parametrize("shape", [(2, 1, 97, 131), (1, 1, 203, 64)])
     def test_streamed_equals_the_whole_image(self, config, conf, shape):
         torch.manual_seed(0)

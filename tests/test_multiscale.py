@@ -76,7 +76,7 @@ def test_merge_levels_keeps_the_best_scores_of_all_levels():
 @torch.inference_mode()
 def test_levels_are_detected_on_the_resized_images(feat):
     img = _textured()
-    kp, level = feat.detector.keypoints_with_levels(img)
+    kp, level = feat.detector.detect(img)
     assert level is not None and set(level[kp.mask].tolist()) == {0, 1}
     for i, im in image_levels(img, (0.8, 0.5)):
         ref = detect_with_conf(feat.sobelnet(im), feat.detector.conf)
@@ -90,7 +90,7 @@ def test_levels_are_detected_on_the_resized_images(feat):
 def test_descriptors_come_from_the_keypoints_own_scale(feat):
     img = _textured()
     kp, descs = feat.detect_and_describe(img)
-    _, level = feat.detector.keypoints_with_levels(img)
+    _, level = feat.detector.detect(img)
     for i, im in image_levels(img, (0.8, 0.5)):
         sel = kp.mask[0] & (level[0] == i)
         pts = image_to_level_xy(kp.xy[:, sel], tuple(im.shape[-2:]), tuple(img.shape[-2:]))
@@ -101,7 +101,7 @@ def test_local_feature_path_equals_detect_and_describe_with_scales_in_the_lafs(f
     img = torch.cat([_textured(seed=0), _textured(seed=1)])
     lafs, responses, descs = feat(img)
     kp, descs2 = feat.detect_and_describe(img)
-    _, level = feat.detector.keypoints_with_levels(img)
+    _, level = feat.detector.detect(img)
     torch.testing.assert_close(get_laf_center(lafs) * kp.mask[..., None], kp.xy)
     torch.testing.assert_close(responses, kp.scores)
     torch.testing.assert_close(descs, descs2)
@@ -202,10 +202,10 @@ def test_pad_once_follows_the_detectors_border(border):
     det = SobelNetDetector(net, num_features=400, nms_size=3, border=border).eval()
     img = torch.rand(1, 1, 96, 128)
     with torch.inference_mode():
-        got = det._detect(img, None)
+        got = det._detect_level(img, None)
         net.exact_border = 0  # per-convolution padding: the maps as trained, at every pixel
         ref = detect_with_conf(net(img), det.conf)
     assert net.pads_once() is False
-    det._detect(img, None)
+    det._detect_level(img, None)
     assert net.pads_once() is (border >= 8)  # the fast stack's reach is 8 px (7 + the upsampling's 1)
     torch.testing.assert_close(got.xy[got.mask], ref.xy[ref.mask], atol=1e-4, rtol=0)

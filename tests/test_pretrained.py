@@ -83,7 +83,7 @@ def test_speed_optimisations_keep_the_output(tile_pixels):
     rgb = read_image(sample_pair()[0])
     out = feat.extract(rgb.permute(1, 2, 0).numpy())
     with torch.inference_mode():
-        score = feat.sobelnet(feat._gray(rgb[None]))
+        score = feat.sobelnet(feat._checked_gray(rgb[None]))
     assert float(score.double().sum()) == pytest.approx(float(ref["score_map_sum"]), rel=1e-5)
     torch.testing.assert_close(out["keypoints"], torch.from_numpy(ref["keypoints"]), atol=1e-3, rtol=0)
     torch.testing.assert_close(out["scores"], torch.from_numpy(ref["scores"]), atol=1e-5, rtol=0)

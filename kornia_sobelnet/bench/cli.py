@@ -64,8 +64,10 @@ def run_meta(args, methods=()) -> dict:
 
     amp = getattr(args, "precision", "fp32")
     cpu = torch.device("cpu")
-    precision = {m: amp if amp != "fp32" else resolve_precision(SOBELNET_METHODS.get(m, (None, "auto"))[1], cpu)
+    precision = {m: amp if amp != "fp32" else resolve_precision(SOBELNET_METHODS.get(m, (None, "fp32"))[1], cpu)
                  for m in methods if m.startswith("sobelnet")}
+    if "sobelnet-bf16-vs-fp32" in precision and amp == "fp32":  # a pair's first image in bf16, its second in fp32
+        precision["sobelnet-bf16-vs-fp32"] = "bf16 / fp32"
     return {"command": getattr(args, "command", None), "date": time.strftime("%Y-%m-%d"),
             "torch": torch.__version__, "threads": getattr(args, "threads", torch.get_num_threads()),
             "cpu": platform.processor() or platform.machine(), "cpu_native_bf16": native_cpu_bf16(),
@@ -97,11 +99,13 @@ def cmd_homography(args) -> None:
     torch.set_num_threads(args.threads)
     pairs = read_sequences(args.root)
     extractors, skipped = _build(_methods(args.methods), args)
-    results = evaluate_homography(extractors, pairs, progress=not args.no_progress)
+    results = evaluate_homography(extractors, pairs, progress=not args.no_progress, equal_count=args.equal_count)
     summary = summarize(results)
     print(_header(args, "homography"))
     print(f"{len(pairs)} pairs from {args.root}; max {args.max_keypoints} keypoints, NMS {args.nms_size} (SobelNet), "
-          f"mutual-NN matching, RANSAC 3 px; SobelNet precision {args.precision}")
+          f"mutual-NN matching, RANSAC 3 px; SobelNet precision {args.precision}"
+          + (f"; rows '@{args.equal_count}-count': each image capped at the keypoints {args.equal_count} returns there"
+             if args.equal_count else ""))
     rows = []
     for m, by_split in summary.items():
         for split, s in by_split.items():
@@ -304,6 +308,25 @@ def cmd_sfm(args) -> None:
     print(f"wrote {_finish(args, 'sfm', {'results': to_json(results)}, skipped)} and {plot}")
 
 
+def cmd_train_step(args) -> None:
+    require_extra("hydra", "train", "bench train-step (the training stages' configs)")
+    from .train_step import time_training_steps
+
+    torch.set_num_threads(args.threads)
+    rows = []
+    for stage in args.stages.split(","):
+        for arch in args.archs.split(","):
+            r = time_training_steps(args.conf, stage, arch, args.steps, overrides=tuple(args.override))
+            rows.append(r)
+            if not args.no_progress:
+                print(f"  {stage} {arch}: {r['total_s']:.3f} s/step", flush=True)
+    print(_header(args, "train-step") + f" | batch {rows[0]['batch_size']}, crop {rows[0]['crop']}, median of "
+          f"{args.steps} steps after 2, outside a Trainer")
+    print(markdown_table(["stage", "arch", "data s", "step s", "total s/step"],
+                         [[r["method"], r["mode"], r["data_s"], r["step_s"], r["total_s"]] for r in rows]))
+    print(f"wrote {_finish(args, 'train_step', {'rows': rows}, {})}")
+
+
 def cmd_memory(args) -> None:
     from dataclasses import asdict
 
@@ -413,6 +436,9 @@ def add_bench_parser(sub) -> None:
     p.add_argument("--precision", default="fp32", choices=["fp32", "bf16"],
                    help="our methods' DesNet precision (sobelnet*; SobelNet always runs float32): bf16 is fast on "
                         "CPUs with AMX / AVX512-BF16")
+    p.add_argument("--equal-count", default=None, metavar="METHOD",
+                   help="also evaluate every other method with, on each image, only its best keypoints up to the "
+                        "number METHOD (one of --methods, e.g. sift) returns there: rows METHOD@<ref>-count")
     p.set_defaults(func=cmd_homography)
 
     p = bench.add_parser("sfm", help="scenes of images (+ cameras.json): COLMAP sparse reconstruction (Table III)")
@@ -431,6 +457,18 @@ def add_bench_parser(sub) -> None:
     p.add_argument("--out", default="bench_out", help="folder for memory.json")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_memory)
+
+    p = bench.add_parser("train-step", help="seconds per training step of the detector / descriptor stage")
+    p.add_argument("--stages", default="detector,descriptor", help="comma-separated: detector, descriptor")
+    p.add_argument("--archs", default="fast,paper", help="comma-separated: fast, paper")
+    p.add_argument("--steps", type=int, default=12, help="steps timed (after 2 warm-up steps)")
+    p.add_argument("--conf", default="conf", help="the repository's conf/ folder")
+    p.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
+                   help="a Hydra override for every stage (repeatable), e.g. data.root=PHOTOS")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--out", default="bench_out", help="folder for train_step.json")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_train_step)
 
     p = bench.add_parser("make-val", help="validation benchmark: HPatches-style sequences from held-out photos")
     p.add_argument("root", help="the training photo folder (its held-out split is used)")
@@ -500,5 +538,5 @@ def add_bench_parser(sub) -> None:
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--batch", type=int, default=1, help="images per SobelNet call (throughput)")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--precision", default="fp32", choices=["fp32", "fp16", "bf16"])
+    p.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
     p.set_defaults(func=cmd_speed)

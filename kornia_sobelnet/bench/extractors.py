@@ -39,6 +39,15 @@ class Features:
         return self.descriptors.dtype == torch.uint8
 
 
+    def best(self, n: int) -> Features:
+        """The ``n`` best-scoring features (all of them when there are no more than ``n``), in score order."""
+        if self.keypoints.shape[0] <= n:
+            return self
+        order = self.scores.argsort(descending=True, stable=True)[:n]
+        return Features(self.keypoints[order], self.descriptors[order], self.scores[order],
+                        None if self.orientations is None else self.orientations[order])
+
+
 def to_u8(image: np.ndarray | torch.Tensor) -> np.ndarray:
     """An 8-bit ``HxWx3`` RGB array: uint8 ``HxWx3`` arrays pass through; a float (3, H, W) tensor in [0, 1] (as
     :func:`kornia_sobelnet.io.read_image` gives) is rounded to 8 bits."""
@@ -64,10 +73,13 @@ class Extractor:
         """Our :class:`~kornia_sobelnet.feature.SobelNetDesNet` behind ``fn`` (None for the peers)."""
         return getattr(self.fn, "feature", None)
 
-    def __call__(self, image: np.ndarray | torch.Tensor) -> Features:
+    def __call__(self, image: np.ndarray | torch.Tensor, first: bool = False) -> Features:
+        """Features of ``image``; ``first``: it is the first image of a pair, which a cross method (``fn.first``,
+        :func:`_cross`) extracts with its other extractor."""
         image = to_u8(image)
+        fn = getattr(self.fn, "first", self.fn) if first else self.fn
         with torch.inference_mode():
-            return self.fn(image)
+            return fn(image)
 
 
 def _rgb_float(image: np.ndarray, scale: float = 1.0 / 255.0) -> torch.Tensor:
@@ -186,7 +198,7 @@ def _disk(n: int, **_) -> Callable:
     return fn
 
 
-def _sobelnet(config: str | None, desnet_precision: str = "auto", untrained: str | None = None,
+def _sobelnet(config: str | None, desnet_precision: str = "fp32", untrained: str | None = None,
               threads: str | None = "auto", fixed_scales: tuple[float, ...] | None = None,
               fixed_upright: bool | None = None) -> Callable[..., Callable]:
     """SobelNet + DesNet of a named configuration (None: the package default); ``untrained``: ``"det:SEED"`` a
@@ -234,22 +246,23 @@ def _sobelnet(config: str | None, desnet_precision: str = "auto", untrained: str
 #: [, untrained]): the ``-untrained`` rows keep the architecture and the packaged DesNet but draw SobelNet's
 #: weights at random (seed 0, ``-s1``: seed 1), to show what the detector's training adds; ``-random`` draws both.
 SOBELNET_METHODS: dict[str, tuple] = {
-    "sobelnet": (None, "auto"),  # DesNet in bf16 where the CPU has native bf16, else float32
+    "sobelnet": (None, "fp32"),  # the package default (DesNet in float32)
+    "sobelnet-auto": (None, "auto"),  # DesNet in bf16 where the CPU has native bf16, else float32
     "sobelnet-paper": ("paper", "fp32"),
     "sobelnet-fast": ("fast", "fp32"),
     "sobelnet-paper-bf16": ("paper", "bf16"),  # DesNet under bf16 autocast, SobelNet in float32
     "sobelnet-fast-bf16": ("fast", "bf16"),
-    "sobelnet-untrained": (None, "auto", "det:0"),
-    "sobelnet-untrained-s1": (None, "auto", "det:1"),
+    "sobelnet-untrained": (None, "fp32", "det:0"),
+    "sobelnet-untrained-s1": (None, "fp32", "det:1"),
     "sobelnet-paper-untrained": ("paper", "fp32", "det:0"),
     "sobelnet-paper-untrained-s1": ("paper", "fp32", "det:1"),
-    "sobelnet-random": (None, "auto", "all:0"),
-    "sobelnet-fixed-threads": (None, "auto", None, None),  # the default without its thread policy (speed bench)
-    "sobelnet-ms": (None, "auto", None, "auto", (1.0, 0.7071)),  # + a coarser scale: wide baselines (docs/results.md)
-    "sobelnet-ms-budget": (None, "auto", None, "auto", (0.7071, 0.5)),  # a multi-scale set at the default's time
-    "sobelnet-rot": (None, "auto", None, "auto", None, False),  # the rotation variant (upright=False)
+    "sobelnet-random": (None, "fp32", "all:0"),
+    "sobelnet-fixed-threads": (None, "fp32", None, None),  # the default without its thread policy (speed bench)
+    "sobelnet-ms": (None, "fp32", None, "auto", (1.0, 0.7071)),  # + a coarser scale: wide baselines (docs/results.md)
+    "sobelnet-ms-budget": (None, "fp32", None, "auto", (0.7071, 0.5)),  # a multi-scale set at the default's time
+    "sobelnet-rot": (None, "fp32", None, "auto", None, False),  # the rotation variant (upright=False)
     "sobelnet-paper-rot": ("paper", "fp32", None, "auto", None, False),
-    "sobelnet-upright": (None, "auto", None, "auto", None, True),  # the default whatever --upright says
+    "sobelnet-upright": (None, "fp32", None, "auto", None, True),  # the default whatever --upright says
 }
 
 
@@ -280,9 +293,23 @@ def _threads(builder: Callable[..., Callable], policy: str) -> Callable[..., Cal
     return build
 
 
+def _cross(first: Callable[..., Callable], second: Callable[..., Callable]) -> Callable[..., Callable]:
+    """A pair's first image through ``first``, its second through ``second``: features from two settings matched
+    against each other (e.g. bf16 descriptors of one image against fp32 ones of the other, as when features written
+    on two machines meet)."""
+
+    def build(n: int, **kwargs) -> Callable:
+        fn, fn.first = second(n, **kwargs), first(n, **kwargs)
+        return fn
+
+    return build
+
+
 METHODS: dict[str, Callable[..., Callable]] = {
     **{name: _sobelnet(*spec) for name, spec in SOBELNET_METHODS.items()},
-    "sobelnet-one-thread": _threads(_sobelnet(None, "auto", None, None), "one"),  # threads=None, torch at 1 thread
+    # the first image of each pair with DesNet in bf16, the second in float32
+    "sobelnet-bf16-vs-fp32": _cross(_sobelnet(None, "bf16"), _sobelnet(None, "fp32")),
+    "sobelnet-one-thread": _threads(_sobelnet(None, "fp32", None, None), "one"),  # threads=None, torch at 1 thread
     "xfeat-one-thread": _threads(_xfeat, "one"),
     "xfeat-thread-policy": _threads(_xfeat, "auto"),  # XFeat under the default's thread policy
     "sift": _opencv("SIFT_create", binary=False),

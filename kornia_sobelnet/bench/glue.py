@@ -136,10 +136,14 @@ def descriptor_match(f0: Features, f1: Features, mode: str = "mnn") -> tuple[tor
 
 
 def compare_pair(name: str, extract, match: str | object, img0: np.ndarray, img1: np.ndarray,
-                 h_gt: np.ndarray) -> PairResult:
+                 h_gt: np.ndarray, warmup: int = 1) -> PairResult:
     """Extract both 8-bit images, match with ``"mnn"`` / ``"smnn"`` (:func:`descriptor_match`) or a LightGlue
     matcher, fit a homography (OpenCV RANSAC, 3 px) and score it against ``h_gt`` (mean corner error,
-    :func:`kornia_sobelnet.metrics.corner_error`): the numbers of one row of the notebook's table."""
+    :func:`kornia_sobelnet.metrics.corner_error`): the numbers of one row of the notebook's table. The extraction
+    is timed after ``warmup`` untimed calls on both images (a method's first calls pay its allocations and kernel
+    set-up, which would land in whichever row comes first)."""
+    for _ in range(warmup):
+        extract(img0), extract(img1)
     t0 = time.perf_counter()
     f0, f1 = extract(img0), extract(img1)
     t1 = time.perf_counter()

@@ -105,9 +105,23 @@ def evaluate_pair(f0, f1, h_01: torch.Tensor, size0, size1) -> dict:
             "loc1": loc1, "ori15": ori15}
 
 
-def evaluate_homography(extractors: list[Extractor], pairs: list[HomographyPair], progress: bool = True
-                        ) -> list[PairResult]:
+def equal_count_name(method: str, reference: str) -> str:
+    """The name of ``method``'s rows at ``reference``'s keypoint counts (``--equal-count``)."""
+    return f"{method}@{reference}-count"
+
+
+def evaluate_homography(extractors: list[Extractor], pairs: list[HomographyPair], progress: bool = True,
+                        equal_count: str | None = None) -> list[PairResult]:
+    """Every method on every pair. ``equal_count``: the name of one of ``extractors`` (e.g. ``sift``); every other
+    method is evaluated a second time with, on each image, only its best-scoring keypoints up to the number that
+    method returned there (rows :func:`equal_count_name`): the comparison at equal keypoint counts."""
     from tqdm import tqdm
+
+    if equal_count is not None:
+        if equal_count not in [ex.name for ex in extractors]:
+            raise ValueError(f"--equal-count {equal_count}: not among the methods measured")
+        extractors = sorted(extractors, key=lambda ex: ex.name != equal_count)  # the reference first
+    counts: dict[tuple[Path, bool], int] = {}
 
     results: list[PairResult] = []
     cache: dict[Path, np.ndarray] = {}  # 8-bit HxWx3, decoded once for every method
@@ -119,18 +133,28 @@ def evaluate_homography(extractors: list[Extractor], pairs: list[HomographyPair]
 
     bar = tqdm(total=len(extractors) * len(pairs), desc="homography", unit="pair", disable=not progress)
     for ex in extractors:
-        feats: dict[Path, tuple] = {}
+        feats: dict[tuple[Path, bool], tuple] = {}
         for pair in pairs:
-            for p in (pair.image0, pair.image1):
-                if p not in feats:
+            for p, first in ((pair.image0, True), (pair.image1, False)):
+                if (p, first) not in feats:
                     img = load(p)
                     t0 = time.perf_counter()
-                    f = ex(img)
-                    feats[p] = (f, time.perf_counter() - t0, (img.shape[1], img.shape[0]))
-            (f0, t0_, size0), (f1, t1_, size1) = feats[pair.image0], feats[pair.image1]
-            r = evaluate_pair(f0, f1, torch.from_numpy(pair.H).float(), size0, size1)
+                    f = ex(img, first=first)
+                    feats[p, first] = (f, time.perf_counter() - t0, (img.shape[1], img.shape[0]))
+            (f0, t0_, size0), (f1, t1_, size1) = feats[pair.image0, True], feats[pair.image1, False]
+            h = torch.from_numpy(pair.H).float()
+            r = evaluate_pair(f0, f1, h, size0, size1)
             results.append(PairResult(ex.name, pair.sequence, pair.split, f"1-{pair.image1.stem}",
                                       time_s=(t0_ + t1_) / 2, **r))
+            if equal_count is None:
+                pass
+            elif ex.name == equal_count:
+                counts[pair.image0, True], counts[pair.image1, False] = len(f0.keypoints), len(f1.keypoints)
+            else:
+                r = evaluate_pair(f0.best(counts[pair.image0, True]), f1.best(counts[pair.image1, False]), h,
+                                  size0, size1)
+                results.append(PairResult(equal_count_name(ex.name, equal_count), pair.sequence, pair.split,
+                                          f"1-{pair.image1.stem}", time_s=(t0_ + t1_) / 2, **r))
             bar.update(1)
     bar.close()
     return results

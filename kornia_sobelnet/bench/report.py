@@ -18,7 +18,7 @@ from pathlib import Path
 __all__ = ["TABLES", "import_result", "render", "update_files", "REPORT_FILES"]
 
 #: the Markdown files (relative to the repository root) whose report blocks are generated
-REPORT_FILES = ("README.md", "docs/results.md", "docs/collections.md")
+REPORT_FILES = ("README.md", "docs/results.md", "docs/collections.md", "docs/training.md")
 
 
 @dataclass(frozen=True)
@@ -91,7 +91,8 @@ def _value(data: dict, method: str, split: str, key: str) -> str:
 
 
 def _precision(data: dict, method: str) -> str:
-    p = data.get("meta", {}).get("desnet_precision", {}).get(method)
+    precisions = data.get("meta", {}).get("desnet_precision", {})
+    p = precisions.get(method, precisions.get(method.split("@")[0]))  # "m@sift-count": m's, at fewer keypoints
     return p or "-"
 
 
@@ -166,7 +167,8 @@ def import_result(src: str | Path, name: str, root: str | Path) -> Path:
 # --------------------------------------------------------------------------------------------------- the tables
 #: our rows whose networks are the shipped `fast` ones (re-measured with every new weight file); every other row
 #: (the `paper` configuration, the untrained baseline, the peers) comes from the peers' run of the same benchmark
-_OURS = ("sobelnet", "sobelnet-fast-bf16", "sobelnet-ms")
+_OURS = ("sobelnet", "sobelnet-fast-bf16", "sobelnet-bf16-vs-fp32", "sobelnet-ms", "sobelnet@sift-count",
+         "sobelnet-ms@sift-count")
 
 
 def _rows(source: str, pairs: tuple[tuple[str, str], ...]) -> tuple[Row, ...]:
@@ -266,6 +268,10 @@ _THROUGHPUT_ROWS = (("**default**, `extract` (1 decode thread + writer process)"
                     ("OpenCV RootSIFT, 1 decode thread + writer process", "sift@workers 1"),
                     ("OpenCV RootSIFT, 2 decode threads", "sift@workers 2"))
 
+_TRAIN_STEP_ROWS = tuple(Row(f"{stage}, `{arch}`" + (", 0.4.0's loss and sampling" if old else ""),
+                             "train_step_040" if old else "train_step", f"{stage}@{arch}")
+                         for stage in ("detector", "descriptor") for arch in ("fast", "paper") for old in (True, False))
+
 TABLES: dict[str, Table] = {
     "readme": Table(
         _rows("val_homography{peers}", _OURS_AND_PEERS[:7]),
@@ -281,6 +287,33 @@ TABLES: dict[str, Table] = {
              "(the bf16 and untrained rows have the default's networks)."),
     "validation": Table(_rows("val_homography{peers}", _OURS_AND_PEERS + (
         ("default + a coarser scale, `image_scales=(1.0, 0.7071)`", "sobelnet-ms"),)), _HOMOGRAPHY),
+    "precision": Table((Row("**DesNet in float32** (default)", "val_homography", "sobelnet"),
+                        Row("DesNet in bf16", "val_homography", "sobelnet-fast-bf16"),
+                        Row("bf16 features of the first image against float32 ones of the second",
+                            "val_homography", "sobelnet-bf16-vs-fp32")),
+                       (Col("validation %M.S@5", "ms"), Col("validation %MMA@1 / @3 / @5", "mma1/mma3/mma5"),
+                        Col("validation H@1 / @3 / @5", "h1/h3/h5"),
+                        Col("test %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="test_homography")),
+                       note="The default's networks in every row; 2048 keypoints, NMS 5, mutual NN, RANSAC 3 px. "
+                            "Without native bf16 (this CPU) bf16 is emulated: the same numerics as on an AMX / "
+                            "AVX512-BF16 CPU, not its speed. Where MMA is equal, H@t moves by a few pairs (RANSAC "
+                            "on slightly different matches; one validation pair is 0.5 points, one test pair 4.5)."),
+    "train_step": Table(_TRAIN_STEP_ROWS, (Col("data s", "data_s"), Col("forward + backward + Adam s", "step_s"),
+                                          Col("s / step", "total_s")), precision_col=False,
+                        note="Batch 4, crops 240x320 of the shipped sample photos, 2 threads, the stages' default "
+                             "configs, median of 20 steps outside a Trainer. The 0.4.0 rows: the same command with "
+                             "0.4.0's `losses.py` and `data/sampling.py` in place."),
+    "equal_count": Table(tuple(Row(label, "val_equal_count", m) for label, m in (
+        ("**default**, 2048 keypoints", "sobelnet"), ("default at RootSIFT's count on each image", "sobelnet@sift-count"),
+        ("`image_scales=(1.0, 0.7071)`, 2048 keypoints", "sobelnet-ms"),
+        ("`image_scales=(1.0, 0.7071)` at RootSIFT's count on each image", "sobelnet-ms@sift-count"),
+        ("OpenCV RootSIFT", "sift"))),
+        (Col("validation %Rep@3", "rep"), Col("validation %MMA@1 / @3", "mma1/mma3"), Col("validation H@1 / @3", "h1/h3"),
+         Col("validation kpts", "kpts"), Col("test %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="test_equal_count"),
+         Col("test kpts", "kpts", source="test_equal_count")),
+        note="`bench homography --equal-count sift`: ours again with, on each image, only the best-scoring keypoints "
+             "up to the number RootSIFT returned there (kpts: the shared-view count, as in every table). NMS 5 "
+             "(ours), mutual NN, RANSAC 3 px."),
     "selection": Table(_snapshots, _SELECTION),
     "checks": Table((Row("NMS 3", "val_nms3", "sobelnet"), Row("**NMS 5, score_ratio 0.001 (default)**",
                                                                  "val_homography", "sobelnet"),

@@ -114,7 +114,7 @@ def _run_ray(args, jobs, ray_workers: int) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         ns = argparse.Namespace(workers=ray_workers, ray_address=None, ray_batch=16, out=tmp, no_progress=True,
                                 weights=args.weights, max_keypoints=args.max_keypoints, nms_size=args.nms_size,
-                                config=None, desnet_precision="auto", image_scales=None, upright=True)
+                                config=None, desnet_precision="fp32", image_scales=None, upright=True)
         with H5FeatureWriter(Path(tmp) / "features.h5", extraction_settings(feat)) as w:
             t0 = time.perf_counter()
             report = extract_with_ray(ns, jobs, w, extraction_settings(feat))

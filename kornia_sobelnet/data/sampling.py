@@ -9,19 +9,25 @@ __all__ = ["greedy_min_distance", "sample_positions"]
 
 
 def greedy_min_distance(xy: torch.Tensor, n: int, min_distance: float) -> torch.Tensor:
-    """Indices of up to ``n`` points of ``xy`` (K, 2), taken in the given order, pairwise >= ``min_distance`` apart."""
+    """Indices of up to ``n`` points of ``xy`` (K, 2), taken in the given order, pairwise >= ``min_distance`` apart.
+
+    Greedy: the next point not within ``min_distance`` of one already taken. Only the distances of the taken points
+    to all others are computed (O(n K), float64): 0.2.x built the whole K x K distance matrix (K = 4096: 134 MB and
+    most of a descriptor training step's sampling time) for the same indices (tested)."""
     if xy.shape[0] == 0 or n <= 0:
         return torch.empty(0, dtype=torch.long)
-    d = torch.cdist(xy.double(), xy.double()).cpu().numpy() < min_distance
-    blocked = np.zeros(xy.shape[0], dtype=bool)
+    pts = xy.detach().double().cpu().numpy()
+    blocked = np.zeros(pts.shape[0], dtype=bool)
     keep: list[int] = []
-    for i in range(xy.shape[0]):
-        if blocked[i]:
-            continue
-        keep.append(i)
-        if len(keep) == n:
+    i, limit = 0, float(min_distance) ** 2
+    while len(keep) < n:
+        free = np.flatnonzero(~blocked[i:])
+        if free.size == 0:
             break
-        blocked |= d[i]
+        i += int(free[0])
+        keep.append(i)
+        blocked |= ((pts - pts[i]) ** 2).sum(axis=1) < limit
+        i += 1
     return torch.tensor(keep, dtype=torch.long)
 
 

@@ -80,9 +80,6 @@ class DetectorModule(_Stage):
             self.loss_conf["radii"] = tuple(self.loss_conf["radii"])
         self.val_conf = {"num_features": 512, "nms_size": 5, "threshold": 3.0, "border": 8, **(val or {})}
         self.teacher = teacher.eval().requires_grad_(False) if teacher is not None else None
-        if teacher is not None and teacher.conf["activation"] != net.conf["activation"]:
-            raise ValueError(f"the teacher's activation ({teacher.conf['activation']}) must be the student's "
-                             f"({net.conf['activation']}): the distillation compares logits")
         self.gaussian_weight = float(gaussian_weight)
         self.distill_weight = float(distill_weight) if teacher is not None else 0.0
         if self.gaussian_weight <= 0 and self.distill_weight <= 0:
