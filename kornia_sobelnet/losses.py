@@ -32,6 +32,7 @@ import torch
 import torch.nn.functional as F
 from kornia.geometry.transform import warp_perspective
 
+from .detector import _subpixel_offsets, detect_keypoints
 from .ops import sobel_magnitude
 
 __all__ = [
@@ -50,6 +51,7 @@ __all__ = [
     "score_distillation_loss",
     "circle_loss",
     "similarity_distillation_loss",
+    "localisation_loss",
 ]
 
 
@@ -324,3 +326,48 @@ def similarity_distillation_loss(student: torch.Tensor, teacher: torch.Tensor, t
     rows = F.kl_div(F.log_softmax(s, dim=1), F.log_softmax(t, dim=1), log_target=True, reduction="batchmean")
     cols = F.kl_div(F.log_softmax(s, dim=0).t(), F.log_softmax(t, dim=0).t(), log_target=True, reduction="batchmean")
     return 0.5 * (rows + cols)
+
+
+def localisation_loss(score0: torch.Tensor, score1: torch.Tensor, h_01: torch.Tensor,
+                      valid1: torch.Tensor | None = None, num_features: int = 256, nms_size: int = 5,
+                      radius: float = 2.0, border: int = 8) -> torch.Tensor:
+    r"""Sub-pixel consistency of the detections across a pair (not in the paper): the Gaussian loss asks for peaks,
+    never for peaks that land on the same sub-pixel point in both views, which is what MMA@1 measures.
+
+    The ``num_features`` best peaks of each view are found as at inference (:func:`~kornia_sobelnet.detector.
+    detect_keypoints`: threshold-free strict NMS, border) and refined by the detector's own 2-D Newton step, with
+    gradients through the refinement only. Each refined peak ``x0`` of view 0 is mapped by ``h_01``; where a peak
+    ``q`` of view 1 lies within ``radius`` px of it (inside ``valid1``), the loss is the mean distance between
+    ``h_01(x0)`` and ``q``'s refined position, in pixels.
+
+    Shape:
+        - score0, score1: :math:`(B, 1, H, W)`, non-negative; h_01: :math:`(B, 3, 3)`; valid1: :math:`(B, 1, H, W)`
+        - Output: scalar (0 with a zero gradient when no pair is found)
+    """
+    from kornia.geometry.linalg import transform_points
+
+    b, _, h, w = score0.shape
+
+    def refined(score: torch.Tensor):
+        with torch.no_grad():
+            kp = detect_keypoints(score.detach(), num_features, nms_size, 0.0, border, subpixel=False)
+            idx = (kp.xy[..., 1] * w + kp.xy[..., 0]).round().long()
+            scale = score.detach().flatten(1).amax(dim=1).clamp_min(1e-12)
+        return kp.xy + _subpixel_offsets(score, idx, w, scale).to(score.dtype), kp.mask
+
+    x0, m0 = refined(score0)
+    x1, m1 = refined(score1)
+    y = transform_points(h_01, x0)
+    with torch.no_grad():
+        d = torch.cdist(y.detach(), x1.detach()) + (~m1[:, None, :]) * 1e6  # (B, K0, K1)
+        dist, j = d.min(dim=2)
+        ok = m0 & (dist <= radius)
+        if valid1 is not None:
+            yi = y.detach().round().long()
+            inside = (yi[..., 0] >= 0) & (yi[..., 0] < w) & (yi[..., 1] >= 0) & (yi[..., 1] < h)
+            flat = (yi[..., 1].clamp(0, h - 1) * w + yi[..., 0].clamp(0, w - 1))
+            ok &= inside & (valid1.flatten(1).gather(1, flat) > 0.5)
+    if not bool(ok.any()):
+        return (score0.sum() + score1.sum()) * 0.0
+    partner = x1.gather(1, j[..., None].expand(-1, -1, 2))
+    return (y - partner).norm(dim=-1)[ok].mean()

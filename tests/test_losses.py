@@ -255,3 +255,26 @@ def test_separable_window_max_is_max_pool(size):
     x = torch.rand(2, 1, 37, 50)
     x[0, 0, 5:9, 5:9] = 2.0  # plateaus: ties
     assert torch.equal(_window_max(x, size), F.max_pool2d(x, size, stride=1, padding=size // 2))
+
+
+def test_localisation_loss_measures_sub_pixel_disagreement_across_the_pair():
+    """Peaks that land on the same sub-pixel point in both views cost (almost) nothing; a 0.5 px disagreement costs
+    about 0.5 px; gradients reach both score maps through the refinement."""
+    from kornia_sobelnet.losses import localisation_loss
+
+    yy, xx = torch.meshgrid(torch.arange(64.0), torch.arange(80.0), indexing="ij")
+    centres = [(20.3, 15.6), (50.2, 40.1), (35.7, 30.4), (60.4, 20.2)]
+
+    def blobs(dx, dy):
+        return sum(torch.exp(-((xx - cx - dx) ** 2 + (yy - cy - dy) ** 2) / (2 * 1.5**2)) for cx, cy in centres)
+
+    h = torch.tensor([[[1.0, 0.0, 2.3], [0.0, 1.0, -1.7], [0.0, 0.0, 1.0]]])
+    s0 = blobs(0.0, 0.0)[None, None].requires_grad_(True)
+    s1 = blobs(2.3, -1.7)[None, None].requires_grad_(True)
+    good = localisation_loss(s0, s1, h, num_features=10, border=4)
+    bad = localisation_loss(s0, blobs(2.8, -1.7)[None, None], h, num_features=10, border=4)
+    assert float(good) < 0.15 and 0.35 < float(bad) < 0.65
+    good.backward()
+    assert float(s0.grad.abs().sum()) > 0 and float(s1.grad.abs().sum()) > 0
+    far = torch.tensor([[[1.0, 0.0, 30.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]])  # nothing within 2 px: zero, no error
+    assert float(localisation_loss(s0, s1, far, num_features=10, border=4)) == 0.0

@@ -38,7 +38,7 @@ class TestNamedConfigs:
 
     def test_weights_that_record_removed_ablation_options(self, tmp_path):
         """A weights file of an earlier version records share_weights / activation / padding: at the value the
-        network still has it loads (the shipped files do); at another it was an ablation network and is refused."""
+        network still has it loads (the shipped paper file does); at another it was an ablation network and is refused."""
         from kornia_sobelnet.errors import InvalidWeightsError
         from kornia_sobelnet.weights import load_weights, save_weights
 
@@ -46,7 +46,7 @@ class TestNamedConfigs:
         old = {**net.conf, "share_weights": False, "activation": "softplus", "padding": "reflect"}
         loaded = SobelNet.from_pretrained(save_weights(tmp_path / "old.pth", net.state_dict(), old))
         assert loaded.conf == net.conf
-        assert "share_weights" in load_weights("sobelnet_fast")["config"]  # the shipped file is such a file
+        assert "share_weights" in load_weights("sobelnet")["config"]  # the shipped paper file is such a file
         for key, value in (("share_weights", True), ("activation", "sigmoid"), ("padding", "zeros")):
             path = save_weights(tmp_path / f"{key}.pth", net.state_dict(), {**old, key: value})
             with pytest.raises(InvalidWeightsError, match=f"trained with {key}={value!r}.*removed"):

@@ -8,6 +8,12 @@ teacher:                      # distillation (not in the paper): a trained Sobel
   path: ${teacher_weights}
 gaussian_weight: 1.0          # the paper's Gaussian loss (eq. 10)
 distill_weight: 1.0           # score_distillation_loss, only when teacher_weights is set
+localisation_weight: 0.0      # localisation_loss (not in the paper): sub-pixel agreement of the peaks across the pair
+localisation:
+  num_features: 256           # peaks per view
+  nms_size: 5
+  radius: 2.0                 # px: a peak of view 1 this close to a mapped peak of view 0 is its partner
+  border: 8
 optimizer:
   _target_: torch.optim.Adam
   _partial_: true

@@ -304,16 +304,39 @@ TABLES: dict[str, Table] = {
                              "configs, median of 20 steps outside a Trainer. The 0.4.0 rows: the same command with "
                              "0.4.0's `losses.py` and `data/sampling.py` in place."),
     "equal_count": Table(tuple(Row(label, "val_equal_count", m) for label, m in (
-        ("**default**, 2048 keypoints", "sobelnet"), ("default at RootSIFT's count on each image", "sobelnet@sift-count"),
+        ("**default**, 2048 keypoints", "sobelnet"),
+        ("default at RootSIFT's count on each image", "sobelnet@sift-count"),
         ("`image_scales=(1.0, 0.7071)`, 2048 keypoints", "sobelnet-ms"),
         ("`image_scales=(1.0, 0.7071)` at RootSIFT's count on each image", "sobelnet-ms@sift-count"),
         ("OpenCV RootSIFT", "sift"))),
-        (Col("validation %Rep@3", "rep"), Col("validation %MMA@1 / @3", "mma1/mma3"), Col("validation H@1 / @3", "h1/h3"),
+        (Col("validation %Rep@3", "rep"), Col("validation %MMA@1 / @3", "mma1/mma3"),
+         Col("validation H@1 / @3", "h1/h3"),
          Col("validation kpts", "kpts"), Col("test %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="test_equal_count"),
          Col("test kpts", "kpts", source="test_equal_count")),
         note="`bench homography --equal-count sift`: ours again with, on each image, only the best-scoring keypoints "
              "up to the number RootSIFT returned there (kpts: the shared-view count, as in every table). NMS 5 "
              "(ours), mutual NN, RANSAC 3 px."),
+    "keypoint_teachers": Table((
+        Row("0.4.0's `fast` SobelNet (4 channels, distilled from the `paper` SobelNet)", "val_sobelnet_040",
+            "sobelnet"),
+        Row("4 channels, shipped warm start + ALIKED-n16's score map, step 100", "val_kp_aliked_n16_100", "sobelnet"),
+        Row("4 channels, shipped warm start + ALIKED-n16's score map, step 200", "val_kp_aliked_n16_200", "sobelnet"),
+        Row("8 channels, from scratch, `paper` SobelNet teacher, step 300 (best val/rep of 500)",
+            "val_fast8_paper_300", "sobelnet"),
+        Row("8 channels, from scratch, ALIKED-t16's score map, step 200", "val_fast8_aliked_t16_200", "sobelnet"),
+        Row("8 channels, from scratch, ALIKED-t16's score map, step 400", "val_fast8_aliked_t16_400", "sobelnet")),
+        _CHECK_COLS, note="Validation benchmark, the shipped `fast` DesNet in every row, 2048 keypoints, NMS 5. "
+                          "SobelNet MACs at 640x480: 4 channels 0.108 G, 8 channels 0.370 G (`paper` 1.889 G)."),
+    "localisation": Table((
+        Row("0.4.0's `fast` SobelNet (the warm start)", "val_sobelnet_040", "sobelnet"),
+        Row("+ localisation term, weight 1, step 600", "val_loc1_600", "sobelnet"),
+        Row("+ localisation term, weight 5, step 200", "val_loc5_200", "sobelnet"),
+        Row("**+ localisation term, weight 5, step 600 (shipped in 0.5.0)**", "val_loc5_600", "sobelnet"),
+        Row("+ localisation term, weight 5, step 900", "val_loc5_900", "sobelnet"),
+        Row("+ localisation term, weight 5, step 1200", "val_loc5_1200", "sobelnet")),
+        _CHECK_COLS, note="Validation benchmark, the shipped `fast` DesNet in every row, 2048 keypoints, NMS 5. The "
+                          "same network (0.108 GMACs), so the same speed. Chosen: the highest mean of MMA@1, MMA@3 "
+                          "and H@3."),
     "selection": Table(_snapshots, _SELECTION),
     "checks": Table((Row("NMS 3", "val_nms3", "sobelnet"), Row("**NMS 5, score_ratio 0.001 (default)**",
                                                                  "val_homography", "sobelnet"),

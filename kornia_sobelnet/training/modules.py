@@ -12,7 +12,8 @@ import torch.nn.functional as F
 from ..data.sampling import sample_positions
 from ..desnet import DesNet
 from ..detector import detect_keypoints, normalize_scores
-from ..losses import circle_loss, multiscale_gaussian_loss, score_distillation_loss, similarity_distillation_loss
+from ..losses import (circle_loss, localisation_loss, multiscale_gaussian_loss, score_distillation_loss,
+                      similarity_distillation_loss)
 from ..metrics import match_errors, mutual_nn_pairs, repeatability
 from ..ops import sample_descriptors
 from ..sobelnet import SobelNet
@@ -67,11 +68,14 @@ class DetectorModule(_Stage):
         teacher: frozen SobelNet to distil from (None: no distillation term).
         gaussian_weight: weight of the Gaussian loss (0 skips computing it).
         distill_weight: weight of the distillation loss (used only with a teacher).
+        localisation_weight: weight of :func:`~kornia_sobelnet.losses.localisation_loss` (not in the paper; 0:
+            off), with the options ``localisation`` (num_features, nms_size, radius, border).
     """
 
     def __init__(self, net: SobelNet, optimizer: Callable, scheduler: Callable | None = None,
                  loss: dict[str, Any] | None = None, val: dict[str, Any] | None = None,
-                 teacher: SobelNet | None = None, gaussian_weight: float = 1.0, distill_weight: float = 1.0) -> None:
+                 teacher: SobelNet | None = None, gaussian_weight: float = 1.0, distill_weight: float = 1.0,
+                 localisation_weight: float = 0.0, localisation: dict[str, Any] | None = None) -> None:
         super().__init__(optimizer, scheduler)
         self.save_hyperparameters(ignore=["net", "optimizer", "scheduler", "teacher"], logger=False)
         self.net = net.train()  # a warm-started (pretrained) net arrives in eval mode
@@ -82,7 +86,9 @@ class DetectorModule(_Stage):
         self.teacher = teacher.eval().requires_grad_(False) if teacher is not None else None
         self.gaussian_weight = float(gaussian_weight)
         self.distill_weight = float(distill_weight) if teacher is not None else 0.0
-        if self.gaussian_weight <= 0 and self.distill_weight <= 0:
+        self.localisation_weight = float(localisation_weight)
+        self.localisation_conf = dict(localisation or {})
+        if self.gaussian_weight <= 0 and self.distill_weight <= 0 and self.localisation_weight <= 0:
             raise ValueError("nothing to train: gaussian_weight is 0 and there is no teacher (teacher_weights=...) "
                              "with a positive distill_weight")
 
@@ -110,6 +116,10 @@ class DetectorModule(_Stage):
                         + score_distillation_loss(x1, t1, act, batch["valid1"]))
             self.log(f"{stage}/distill", dl, batch_size=bs, sync_dist=stage == "val")
             loss = loss + self.distill_weight * dl
+        if self.localisation_weight > 0:
+            ll = localisation_loss(s0, s1, batch["H"], batch["valid1"], **self.localisation_conf)
+            self.log(f"{stage}/localisation", ll, batch_size=bs, sync_dist=stage == "val")
+            loss = loss + self.localisation_weight * ll
         return s0, s1, loss
 
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:

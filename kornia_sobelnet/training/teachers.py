@@ -1,4 +1,5 @@
-r"""Frozen descriptor teachers for the optional distillation of DesNet (not in the paper).
+r"""Frozen teachers for the optional distillations (not in the paper): descriptor teachers for DesNet and keypoint
+teachers (:class:`KeypointTeacher`, a peer's score map) for SobelNet.
 
 ``aliked-n16`` (kornia ``ALIKED``, 128-D, dense map at full resolution), ``disk`` (kornia ``DISK``, 128-D, full
 resolution) and ``xfeat`` (kornia ``XFeat``, 64-D, stride 8), with the weights of the peers' PyPI packages
@@ -17,7 +18,8 @@ from torch import nn
 from ..ops import sample_descriptors
 from ..peers import load_peer
 
-__all__ = ["TEACHERS", "DescriptorTeacher", "build_teacher"]
+__all__ = ["TEACHERS", "DescriptorTeacher", "build_teacher", "KEYPOINT_TEACHERS", "KeypointTeacher",
+           "build_keypoint_teacher"]
 
 #: teacher name -> (stride of its dense map, image x of map cell 0's centre)
 TEACHERS: dict[str, tuple[int, float]] = {
@@ -63,3 +65,34 @@ def build_teacher(name: str) -> DescriptorTeacher:
         raise ValueError(f"unknown teacher {name!r}; known: {', '.join(TEACHERS)}")
     stride, centre = TEACHERS[name]
     return DescriptorTeacher(name, load_peer(name), stride, centre)
+
+
+class KeypointTeacher(nn.Module):
+    """A frozen peer's keypoint score map seen as SobelNet logits, for :func:`~kornia_sobelnet.losses.
+    score_distillation_loss` (``teacher_weights=aliked-n16``): the distilled SobelNet learns where the peer puts its
+    keypoints (XFeat distils its keypoints from ALIKED). The peer's score ``p`` in [0, 1] becomes the logit whose
+    softplus is ``p`` (``log(expm1(p))``, ``p`` floored at 1e-6), so SobelNet's softplus reproduces the map itself."""
+
+    def __init__(self, name: str, net: nn.Module) -> None:
+        super().__init__()
+        self.name, self.net = name, net.eval().requires_grad_(False)
+
+    def train(self, mode: bool = True):  # always frozen, always in eval mode
+        return super().train(False)
+
+    @torch.no_grad()
+    def logits(self, grey: torch.Tensor) -> torch.Tensor:
+        """(B, 1, H, W) logits of a grey batch in [0, 1]."""
+        score = self.net.extract_dense_map(grey.expand(-1, 3, -1, -1))[1].clamp(1e-6, 1.0)
+        return torch.log(torch.expm1(score))
+
+
+#: peers whose score maps can teach SobelNet where to put keypoints
+KEYPOINT_TEACHERS: tuple[str, ...] = ("aliked-n16", "aliked-t16")
+
+
+def build_keypoint_teacher(name: str) -> KeypointTeacher:
+    """A :class:`KeypointTeacher` from the peers' installed packages (raises naming the ``pip install``)."""
+    if name not in KEYPOINT_TEACHERS:
+        raise ValueError(f"unknown keypoint teacher {name!r}; known: {', '.join(KEYPOINT_TEACHERS)}")
+    return KeypointTeacher(name, load_peer(name))

@@ -23,9 +23,15 @@ def load_sobelnet(path: str | None = None, config: str = "paper") -> SobelNet | 
     return None
 
 
-def load_teacher(path: str | None = None) -> SobelNet | None:
-    """The SobelNet to distil from: a weights file or a packaged name (``sobelnet``: the paper network), or None."""
-    return SobelNet.from_pretrained(path) if path else None
+def load_teacher(path: str | None = None):
+    """The score map to distil from: a SobelNet weights file or packaged name (``sobelnet``: the paper network), a
+    peer's keypoint score map (:data:`~kornia_sobelnet.training.teachers.KEYPOINT_TEACHERS`, e.g. ``aliked-n16``),
+    or None. Either has ``logits(grey)``."""
+    if not path:
+        return None
+    from .teachers import KEYPOINT_TEACHERS, build_keypoint_teacher
+
+    return build_keypoint_teacher(path) if path in KEYPOINT_TEACHERS else SobelNet.from_pretrained(path)
 
 
 def resolve_ckpt_path(ckpt_path: str | None, output_dir: str | Path) -> str | None:
