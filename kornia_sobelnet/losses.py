@@ -33,7 +33,7 @@ import torch.nn.functional as F
 from kornia.geometry.transform import warp_perspective
 
 from .detector import _subpixel_offsets, detect_keypoints
-from .ops import sobel_magnitude
+from .ops import _running_max, sobel_magnitude
 
 __all__ = [
     "gaussian_kernel",
@@ -123,24 +123,12 @@ def corner_point_map(gauss_score: torch.Tensor, nms_size: int, mask: torch.Tenso
 
 def _window_max(x: torch.Tensor, size: int) -> torch.Tensor:
     """The maximum over the ``size x size`` window around every point (stride 1, the border not counted): exactly
-    ``F.max_pool2d(x, size, 1, size // 2)`` (tested), as a row pass and a column pass of running maxima by doubling
-    (``2 ceil(log2 size)`` elementwise maxima per point instead of ``size^2`` comparisons: the corner NMS windows are
-    9-17 px, 31 ms per 4 x 240 x 320 map with max_pool2d)."""
+    ``F.max_pool2d(x, size, 1, size // 2)`` (tested), as a row pass and a column pass of
+    :func:`~kornia_sobelnet.ops._running_max` (``2 ceil(log2 size)`` elementwise maxima per point instead of
+    ``size^2`` comparisons: the corner NMS windows are 9-17 px, 31 ms per 4 x 240 x 320 map with max_pool2d)."""
     r = size // 2
     x = F.pad(x, (r, r, r, r), value=float("-inf"))
-    return _running_max_1d(_running_max_1d(x, size, -1), size, -2)
-
-
-def _running_max_1d(x: torch.Tensor, size: int, dim: int) -> torch.Tensor:
-    """Max over every ``size`` consecutive entries along ``dim`` (valid positions only), from maxima over spans
-    doubled until the next would exceed ``size``; two overlapping spans then cover each window."""
-    n = x.shape[dim] - size + 1
-    m, span = x, 1
-    while 2 * span <= size:
-        length = m.shape[dim] - span
-        m = torch.maximum(m.narrow(dim, 0, length), m.narrow(dim, span, length))
-        span *= 2
-    return torch.maximum(m.narrow(dim, 0, n), m.narrow(dim, size - span, n))
+    return _running_max(_running_max(x, size, -1), size, -2)
 
 
 def edge_mask(image: torch.Tensor, alpha: float) -> torch.Tensor:

@@ -263,12 +263,15 @@ def strips(height: int, width: int, max_pixels: int, halo: int = 0) -> list[Stri
 
 
 def _running_max(x: torch.Tensor, n: int, dim: int) -> torch.Tensor:
-    """Max over every ``n`` consecutive entries along ``dim`` (valid positions only: ``size - n + 1`` of them)."""
+    """Max over every ``n`` consecutive entries along ``dim`` (valid positions only: ``size - n + 1`` of them), from
+    maxima over spans doubled until the next would exceed ``n``; two overlapping spans then cover each window
+    (``ceil(log2 n)`` elementwise maxima instead of ``n - 1``; exact, as max is)."""
     length = x.shape[dim] - n + 1
-    out = x.narrow(dim, 0, length)
-    for i in range(1, n):
-        out = torch.maximum(out, x.narrow(dim, i, length))
-    return out
+    m, span = x, 1
+    while 2 * span <= n:
+        m = torch.maximum(m.narrow(dim, 0, m.shape[dim] - span), m.narrow(dim, span, m.shape[dim] - span))
+        span *= 2
+    return torch.maximum(m.narrow(dim, 0, length), m.narrow(dim, n - span, length))
 
 
 def strict_local_maxima(x: torch.Tensor, kernel_size: int) -> torch.Tensor:
