@@ -146,11 +146,9 @@ def evaluate_homography(extractors: list[Extractor], pairs: list[HomographyPair]
             r = evaluate_pair(f0, f1, h, size0, size1)
             results.append(PairResult(ex.name, pair.sequence, pair.split, f"1-{pair.image1.stem}",
                                       time_s=(t0_ + t1_) / 2, **r))
-            if equal_count is None:
-                pass
-            elif ex.name == equal_count:
+            if ex.name == equal_count:
                 counts[pair.image0, True], counts[pair.image1, False] = len(f0.keypoints), len(f1.keypoints)
-            else:
+            elif equal_count is not None:
                 r = evaluate_pair(f0.best(counts[pair.image0, True]), f1.best(counts[pair.image1, False]), h,
                                   size0, size1)
                 results.append(PairResult(equal_count_name(ex.name, equal_count), pair.sequence, pair.split,
