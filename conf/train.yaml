@@ -9,7 +9,7 @@ defaults:
 seed: 0
 name: default                 # run name: outputs go to runs/<stage>/<name>
 ckpt_path: auto               # auto: resume runs/<stage>/<name>/checkpoints/last.ckpt if present; last; null; PATH
-arch: paper                   # named architecture of both networks: paper | fast (docs/benchmarks.md)
+arch: paper                   # named architecture of both networks: paper | fast | lite (docs/training.md)
 teacher_weights: null         # detector stage: SobelNet to distil from (sobelnet = the packaged paper network),
                               # or a peer's keypoint score map: aliked-n16 | aliked-t16 (docs/training.md)
 detector_weights: null        # descriptor stage: SobelNet weights (default: the packaged ones of ${arch})

@@ -22,12 +22,25 @@ desnet_default_conf: dict[str, Any] = {
     "tile_pixels": 1 << 22,  # describe(): larger images run in row strips of about this many pixels (same output)
 }
 
-#: Named architectures: ``paper`` (Fig. 2, Table IV, 4.82 GMACs) and ``fast`` (half the channels in every stage and a
-#: 3x3 last layer, still 128-D and stride 8: 1.07 GMACs, receptive field 59 px), chosen in docs/benchmarks.md.
+#: Named architectures: ``paper`` (Fig. 2, Table IV, 4.82 GMACs), ``fast`` (half the channels in every stage and a
+#: 3x3 last layer, still 128-D and stride 8: 1.07 GMACs, receptive field 59 px), chosen in docs/benchmarks.md, and
+#: ``lite`` (0.6.0): ``fast`` with its first and last 3x3 layers factored into a depthwise 3x3 and a 1x1 convolution
+#: (the two with the most multiply-accumulates per unit of time on a CPU): 0.61 GMACs, the same receptive field
+#: (docs/training.md, "The lite configuration").
 desnet_configs: dict[str, dict[str, Any]] = {
     "paper": {},
     "fast": {"layers": ((16, 3, 2), (16, 3, 1), (32, 3, 2), (32, 3, 1), (64, 3, 2), (64, 3, 1), (128, 3, 1))},
+    "lite": {"layers": ((16, 3, 2), (16, 3, 1, 1), (32, 3, 2), (32, 3, 1), (64, 3, 2), (64, 3, 1), (128, 3, 1, 1))},
 }
+
+
+def _check_layer(layer: Any) -> tuple[int, ...]:
+    """One ``layers`` entry as ints: ``(channels, kernel, stride)``, or ``(channels, kernel, stride, factored)`` where
+    ``factored=1`` makes the layer a ``kernel x kernel`` depthwise convolution followed by a 1x1 one."""
+    out = tuple(int(v) for v in layer)
+    if len(out) not in (3, 4) or min(out[:3]) < 1 or (len(out) == 4 and out[3] not in (0, 1)):
+        raise ValueError(f"a DesNet layer is (channels, kernel, stride[, factored 0 | 1]), got {tuple(layer)!r}")
+    return out
 
 
 class DesNet(PretrainedMixin, nn.Module):
@@ -60,11 +73,15 @@ class DesNet(PretrainedMixin, nn.Module):
     def __init__(self, pretrained: bool = False, config: str = "paper", **conf: Any) -> None:
         super().__init__()
         self.conf = resolve_config(desnet_configs, config, desnet_default_conf, conf, "DesNet")
-        self.conf["layers"] = tuple(tuple(int(v) for v in layer) for layer in self.conf["layers"])
+        self.conf["layers"] = tuple(_check_layer(layer) for layer in self.conf["layers"])
         layers: list[nn.Module] = []
         c_in = 1
-        for i, (c_out, k, s) in enumerate(self.conf["layers"]):
-            layers.append(nn.Conv2d(c_in, c_out, k, stride=s, padding=k // 2))
+        for i, (c_out, k, s, *factored) in enumerate(self.conf["layers"]):
+            if factored and factored[0]:  # a k x k depthwise convolution, then a 1x1 one (no ReLU between)
+                layers += [nn.Conv2d(c_in, c_in, k, stride=s, padding=k // 2, groups=c_in, bias=False),
+                           nn.Conv2d(c_in, c_out, 1)]
+            else:
+                layers.append(nn.Conv2d(c_in, c_out, k, stride=s, padding=k // 2))
             if i < len(self.conf["layers"]) - 1:
                 layers.append(nn.ReLU(inplace=True))
             c_in = c_out
@@ -76,7 +93,7 @@ class DesNet(PretrainedMixin, nn.Module):
     @property
     def stride(self) -> int:
         s = 1
-        for _, _, st in self.conf["layers"]:
+        for _, _, st, *_ in self.conf["layers"]:
             s *= st
         return s
 
@@ -154,7 +171,7 @@ class DesNet(PretrainedMixin, nn.Module):
 
     def receptive_field(self) -> int:
         rf, jump = 1, 1
-        for _, k, s in self.conf["layers"]:
+        for _, k, s, *_ in self.conf["layers"]:
             rf += (k - 1) * jump
             jump *= s
         return rf

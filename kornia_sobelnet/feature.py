@@ -26,6 +26,7 @@ from .weights import config_weights_name, packaged_weights
 
 __all__ = ["DesNetDescriptor", "describe_levels", "describe_in_frames", "SobelNetDesNet", "default_conf",
            "CONFIGS", "DEFAULT_CONFIG", "CONFIG_IMAGE_SCALES", "WIDE_BASELINE_SCALES", "AUTOCAST_DTYPES",
+           "ROTATION_DESNET_CONFIG", "desnet_config",
            "PRECISIONS", "resolve_precision", "native_cpu_bf16", "check_conf"]
 
 #: Everything a user may set, at a glance: the detector options of :data:`detector_default_conf`, plus
@@ -49,13 +50,25 @@ default_conf: dict[str, Any] = {**detector_default_conf, "desnet_precision": "fp
 #: Named SobelNet + DesNet architectures: the names both ``sobelnet_configs`` and ``desnet_configs`` define.
 CONFIGS: tuple[str, ...] = tuple(c for c in sobelnet_configs if c in desnet_configs)
 #: The configuration ``SobelNetDesNet()`` builds; picked by the speed / accuracy trade-off in docs/benchmarks.md.
-DEFAULT_CONFIG: str = "fast"
+DEFAULT_CONFIG: str = "lite"
 
 
 #: ``image_scales`` of :class:`SobelNetDesNet` when none is given, per config: the image at its own size for both.
 #: ``(1.0, 0.7071)`` adds a coarser scale for wide baselines (zoom, strong viewpoint change), at a higher cost; the
 #: validation and speed tables of docs/results.md have it beside the default.
-CONFIG_IMAGE_SCALES: dict[str, tuple[float, ...]] = {"fast": (1.0,), "paper": (1.0,)}
+CONFIG_IMAGE_SCALES: dict[str, tuple[float, ...]] = {"lite": (1.0,), "fast": (1.0,), "paper": (1.0,)}
+
+#: The DesNet configuration of a config's rotation variant (``upright=False``) where it is not the config's own: the
+#: ``lite`` configuration pairs its SobelNet with the rotation-trained ``fast`` DesNet (``desnet_fast_rot.pth``); no
+#: rotation-trained ``lite`` DesNet is shipped.
+ROTATION_DESNET_CONFIG: dict[str, str] = {"lite": "fast"}
+
+
+def desnet_config(config: str, upright: bool = True) -> str:
+    """The DesNet configuration (architecture and packaged weights) ``SobelNetDesNet(config=config, upright=...)``
+    builds: ``config`` itself, or :data:`ROTATION_DESNET_CONFIG`'s for a rotation variant."""
+    return config if upright else ROTATION_DESNET_CONFIG.get(config, config)
+
 
 #: The wide-baseline multi-scale setting measured in docs/results.md (``SobelNetDesNet(image_scales=WIDE_BASELINE)``).
 WIDE_BASELINE_SCALES: tuple[float, ...] = (1.0, 0.7071)
@@ -329,9 +342,10 @@ class SobelNetDesNet(LocalFeature):
         if sobelnet is None:
             sobelnet = SobelNet(pretrained=pretrained, config=config)
         if desnet is None:
-            desnet = DesNet(pretrained=pretrained and upright, config=config)
+            dconf = desnet_config(config, upright)
+            desnet = DesNet(pretrained=pretrained and upright, config=dconf)
             if pretrained and not upright:
-                desnet.load_from(config_weights_name("desnet", config, upright=False))
+                desnet.load_from(config_weights_name("desnet", dconf, upright=False))
         self._thread_policy = ThreadPolicy() if conf["threads"] == "auto" else None
         detector = SobelNetDetector(sobelnet, **{k: conf[k] for k in detector_default_conf})
         super().__init__(detector, DesNetDescriptor(desnet, conf["desnet_precision"], conf["image_scales"],
@@ -367,8 +381,9 @@ class SobelNetDesNet(LocalFeature):
     def has_packaged_weights(config: str = DEFAULT_CONFIG, upright: bool = True) -> bool:
         """True when the package ships trained SobelNet and DesNet weights for ``config`` (``upright=False``: the
         rotation-trained DesNet)."""
+        desnet = config_weights_name("desnet", desnet_config(config, upright), upright)
         return (packaged_weights(config_weights_name("sobelnet", config)) is not None
-                and packaged_weights(config_weights_name("desnet", config, upright)) is not None)
+                and packaged_weights(desnet) is not None)
 
     @classmethod
     def from_pretrained(cls, path: str | Path | None = None, *, sobelnet: str | Path | None = None,
@@ -388,7 +403,8 @@ class SobelNetDesNet(LocalFeature):
                 raise FileNotFoundError(f"{path} holds neither sobelnet.pth nor desnet.pth")
         _check_config(config)
         sn = SobelNet.from_pretrained(sobelnet if sobelnet is not None else config_weights_name("sobelnet", config))
-        dn = DesNet.from_pretrained(desnet if desnet is not None else config_weights_name("desnet", config, upright))
+        dn = DesNet.from_pretrained(desnet if desnet is not None
+                                    else config_weights_name("desnet", desnet_config(config, upright), upright))
         return cls(pretrained=False, sobelnet=sn, desnet=dn, upright=upright, **conf).eval()
 
     def compile_networks(self, **compile_kwargs: Any) -> SobelNetDesNet:

@@ -445,8 +445,8 @@ def test_cross_method_extracts_the_first_image_of_each_pair_with_its_other_setti
     ex = build_extractor("sobelnet-bf16-vs-fp32", 100, nms_size=5)
     img = (np.random.default_rng(0).random((96, 128, 3)) * 255).astype(np.uint8)
     first, second = ex(img, first=True), ex(img)
-    plain_bf16 = build_extractor("sobelnet-fast-bf16", 100, nms_size=5)(img)
-    plain_fp32 = build_extractor("sobelnet-fast", 100, nms_size=5)(img)
+    plain_bf16 = build_extractor("sobelnet-lite-bf16", 100, nms_size=5)(img)  # the default's networks
+    plain_fp32 = build_extractor("sobelnet-lite", 100, nms_size=5)(img)
     assert torch.equal(first.keypoints, second.keypoints)  # SobelNet runs float32 in both
     assert torch.equal(first.descriptors, plain_bf16.descriptors)
     assert torch.equal(second.descriptors, plain_fp32.descriptors)

@@ -9,7 +9,7 @@ from kornia_sobelnet.weights import save_weights
 
 class TestNamedConfigs:
     def test_paper_and_fast(self):
-        assert set(sobelnet_configs) == set(desnet_configs) == {"paper", "fast"}
+        assert set(sobelnet_configs) == set(desnet_configs) == {"paper", "fast", "lite"}
         paper, fast = SobelNet(config="paper"), SobelNet(config="fast")
         assert paper.conf == SobelNet().conf  # paper is the default architecture
         assert (fast.conf["kernel_size"], fast.conf["channels"], fast.conf["num_layers"]) == (3, 4, 2)
@@ -169,7 +169,8 @@ def test_channels_last_is_the_same_computation():
 class TestRowStrips:
     """Large images run SobelNet's full-resolution level and head in row strips (``tile_pixels``): same output."""
 
-    @pytest.mark.parametrize("config, conf", [("fast", {}), ("paper", {}), ("fast", {"scales": (0.5, 1.0)})])
+    @pytest.mark.parametrize("config, conf", [("fast", {}), ("paper", {}), ("fast", {"scales": (0.5, 1.0)}),
+                                              ("lite", {}), ("lite", {"scales": (1.0, 0.7071, 0.5)})])
     @pytest.mark.parametrize("shape", [(2, 1, 97, 131), (1, 1, 240, 320)])
     def test_strips_equal_the_whole_image(self, config, conf, shape):
         torch.manual_seed(0)
@@ -219,7 +220,8 @@ class TestRowStrips:
 class TestStreaming:
     """Above ``stream_pixels`` every SobelNet level, the pyramid included, runs in row strips (bounded memory)."""
 
-    @pytest.mark.parametrize("config, conf", [("fast", {}), ("paper", {}), ("fast", {"scales": (0.5, 1.0)})])
+    @pytest.mark.parametrize("config, conf", [("fast", {}), ("paper", {}), ("fast", {"scales": (0.5, 1.0)}),
+                                              ("lite", {}), ("lite", {"scales": (1.0, 0.7071, 0.5)})])
     @pytest.mark.parametrize("shape", [(2, 1, 97, 131), (1, 1, 203, 64)])
     def test_streamed_equals_the_whole_image(self, config, conf, shape):
         torch.manual_seed(0)
@@ -281,7 +283,7 @@ def test_fused_desnet_is_the_same_computation():
     from kornia_sobelnet.ops import can_fuse
 
     torch.manual_seed(0)
-    for config in ("fast", "paper"):
+    for config in ("fast", "paper", "lite"):
         net = DesNet(config=config).eval()
         x = torch.rand(2, 1, 72, 88)
         with torch.inference_mode():
@@ -295,7 +297,7 @@ def test_fused_desnet_is_the_same_computation():
             assert net(x).dtype == torch.bfloat16  # autocast still reaches the convolutions
 
 
-@pytest.mark.parametrize("config", ["paper", "fast"])
+@pytest.mark.parametrize("config", ["paper", "fast", "lite"])
 def test_desnet_strips_give_the_whole_image_descriptors(config):
     """describe() of a large image runs in row strips; the descriptors equal the whole-image ones, keypoints on
     strip edges and image borders included."""
@@ -331,3 +333,139 @@ def test_desnet_strips_are_the_documented_size():
     halo = net.strip_halo() * net.stride
     assert len(heights) == 5  # 50 map rows in strips of 10
     assert heights[1] == 10 * net.stride + 2 * halo  # an inner strip: its own 80 image rows and a halo each side
+
+
+class TestSpaceToDepth:
+    """``space_to_depth=2`` (the ``lite`` SobelNet): the full-resolution level on 2x2 cells, the head's 4 outputs per
+    cell pixel-shuffled back: a full-resolution map without multi-channel full-resolution tensors."""
+
+    def test_the_full_level_runs_on_cells_and_the_map_has_the_image_size(self):
+        torch.manual_seed(0)
+        net = SobelNet(config="lite").eval()
+        assert net.levels[0][0].in_channels == 4 and net.levels[1][0].in_channels == 1
+        assert net.head.out_channels == 4
+        for shape in [(1, 1, 48, 64), (2, 1, 33, 47), (1, 1, 16, 17)]:  # odd sides: padded for the cells, cropped
+            x = torch.rand(shape)
+            y = net(x)
+            assert y.shape == x.shape and bool((y >= 0).all())
+
+    def test_a_flat_image_gives_a_flat_map_and_no_keypoints(self):
+        """Each of a cell's 4 pixels has its own head output; without biases, from the Sobel magnitude above its
+        flat floor, a flat image still gives one value (no 2x2 pattern whose maxima a 3x3 NMS would keep), and a flat
+        block in a photo gets no keypoint beyond the reach of its edges."""
+        from kornia_sobelnet import SobelNetDetector
+
+        torch.manual_seed(0)
+        net = SobelNet(config="lite").eval()
+        flat = torch.full((1, 1, 64, 64), 0.5)
+        with torch.no_grad():
+            score = net(flat)
+        assert torch.equal(score, torch.full_like(score, float(score[0, 0, 0, 0])))
+        for nms in (3, 5):
+            kp, _ = SobelNetDetector(net, num_features=100, nms_size=nms).eval().detect(flat)
+            assert int(kp.mask.sum()) == 0
+        img = torch.rand(1, 1, 128, 128)
+        img[..., 20:108, 20:108] = 0.7  # a flat (saturated) block in a textured image
+        kp, _ = SobelNetDetector(net, num_features=2000, nms_size=3, score_ratio=0.0).eval().detect(img)
+        xy = kp.xy[kp.mask]
+        assert len(xy) > 50  # the texture has keypoints ...
+        deep = ((xy > 36) & (xy < 92)).all(dim=1)  # ... the block, beyond the reach of its edges (16 px), has none
+        assert int(deep.sum()) == 0
+
+    def test_the_head_writes_each_pixel_of_its_cell(self):
+        """Output pixel (2i + a, 2j + b) is head channel 2a + b at cell (i, j) (pixel shuffle), not a blurred or
+        shifted copy: a head whose channel 1 sums the features and whose others subtract them lights up the odd
+        columns of the even rows only."""
+        torch.manual_seed(0)
+        net = SobelNet(config="lite", scales=(1.0,)).eval()
+        with torch.no_grad():
+            net.head.weight.fill_(-1.0)
+            net.head.weight[1] = 1.0
+            logits = net.logits(torch.rand(1, 1, 32, 32))
+        lit = logits[0, 0, 0::2, 1::2]
+        assert float(lit.min()) >= 0 and float(lit.mean()) > 0
+        others = torch.cat([logits[0, 0, 1::2, :].flatten(), logits[0, 0, 0::2, 0::2].flatten()])
+        assert float(others.max()) <= 0
+
+    def test_macs_count_the_cells(self):
+        net = SobelNet(config="lite")
+        c = net.conf["channels"]
+        cells = 240 * 320
+        full = cells * (4 * c * 9 + c * c * 9)  # the full level: 4 -> c, c -> c on 2x2 cells
+        half = cells * (1 * c * 9 + c * c * 9)  # the 1/2 level on its own pixels (as many as the cells)
+        assert net.macs(480, 640) == full + half + cells * c * 4 * 9
+
+    def test_gradients_reach_every_level(self):
+        net = SobelNet(config="lite")
+        x = torch.rand(2, 1, 40, 56, requires_grad=True)
+        net(x).sum().backward()
+        assert all(lvl[0].weight.grad is not None and float(lvl[0].weight.grad.abs().sum()) > 0 for lvl in net.levels)
+        assert x.grad is not None and bool(torch.isfinite(x.grad).all())
+
+    def test_bad_values(self):
+        with pytest.raises(ValueError, match="space_to_depth must be 1 or 2, got 3"):
+            SobelNet(space_to_depth=3)
+        with pytest.raises(ValueError, match="every scale must be >= 1/2"):
+            SobelNet(config="lite", scales=(1.0, 0.25))
+
+
+class TestFactoredDesNetLayers:
+    """A DesNet layer ``(channels, k, stride, 1)`` is a k x k depthwise convolution and a 1x1 one (the ``lite``
+    DesNet): the receptive field and the stride of the k x k layer at a fraction of its multiply-accumulates."""
+
+    def test_structure_receptive_field_and_cost(self):
+        lite, fast = DesNet(config="lite"), DesNet(config="fast")
+        assert [len(layer) for layer in lite.conf["layers"]] == [3, 4, 3, 3, 3, 3, 4]
+        convs = [m for m in lite.net if isinstance(m, torch.nn.Conv2d)]
+        assert len(convs) == 9  # five plain layers, two factored ones (two convolutions each)
+        dw = convs[1]
+        assert (dw.groups, dw.in_channels, dw.out_channels, dw.kernel_size, dw.bias) == (16, 16, 16, (3, 3), None)
+        assert convs[2].kernel_size == (1, 1)
+        layers = list(lite.net)
+        assert isinstance(layers[layers.index(dw) + 1], torch.nn.Conv2d)  # no ReLU between the two halves
+        assert (lite.stride, lite.dim, lite.receptive_field()) == (fast.stride, fast.dim, fast.receptive_field())
+        assert lite.macs() < 0.6 * fast.macs()
+        x = torch.rand(1, 1, 48, 64)
+        assert lite.eval()(x).shape == fast.eval()(x).shape
+
+    def test_a_factored_layer_equals_its_rank_one_convolution(self):
+        """Depthwise kernel d_c and 1x1 weights p_oc give the k x k convolution with weights p_oc * d_c."""
+        torch.manual_seed(0)
+        net = DesNet(layers=((8, 3, 1, 1),)).eval()
+        dw, pw = [m for m in net.net if isinstance(m, torch.nn.Conv2d)]
+        plain = DesNet(layers=((8, 3, 1),)).eval()
+        conv = plain.net[0]
+        with torch.no_grad():
+            conv.weight.copy_(pw.weight[:, :, 0, 0, None, None] * dw.weight[:, 0][None])
+            conv.bias.copy_(pw.bias)
+        x = torch.rand(2, 1, 20, 24)
+        torch.testing.assert_close(net(x), plain(x), atol=1e-5, rtol=1e-5)
+
+    @pytest.mark.parametrize("layer", [(16, 3), (16, 3, 2, 2), (0, 3, 1), (16, 3, 1, 1, 1)])
+    def test_bad_layers_are_named(self, layer):
+        says = "a DesNet layer is \\(channels, kernel, stride\\[, factored 0 \\| 1\\]\\)"
+        with pytest.raises(ValueError, match=says):
+            DesNet(layers=(layer,))
+
+    def test_the_factored_start_keeps_the_plain_layers_and_the_rank_one_part(self):
+        from kornia_sobelnet.training.factor import factored_start, rank1_factors
+
+        torch.manual_seed(0)
+        fast, lite = DesNet(config="fast"), DesNet(config="lite")
+        factored_start(fast, lite)
+        f = [m for m in fast.net if isinstance(m, torch.nn.Conv2d)]
+        lc = [m for m in lite.net if isinstance(m, torch.nn.Conv2d)]
+        assert torch.equal(lc[0].weight, f[0].weight) and torch.equal(lc[3].weight, f[2].weight)  # plain: copied
+        w = f[1].weight  # the first factored layer: its rank-1 part per input channel
+        approx = lc[2].weight[:, :, 0, 0, None, None] * lc[1].weight[:, 0][None]
+        resid = (w - approx).flatten(2).norm(dim=2) ** 2 / w.flatten(2).norm(dim=2).pow(2).sum(0, keepdim=True)
+        _, _, energy = rank1_factors(w)
+        torch.testing.assert_close(resid.sum(0), 1 - energy, atol=1e-4, rtol=1e-4)  # Eckart-Young: what is left
+        rank1 = torch.randn(8, 1, 1, 1) * torch.randn(1, 3, 3, 3)  # an exactly rank-1 kernel comes back exactly
+        d, p, e = rank1_factors(rank1)
+        torch.testing.assert_close(p[:, :, 0, 0, None, None] * d[:, 0][None], rank1, atol=1e-5, rtol=1e-5)
+        assert bool((e > 0.999).all())
+        with pytest.raises(ValueError, match="differ in channels"):
+            factored_start(DesNet(config="paper"), DesNet(config="lite"))
+        with pytest.raises(ValueError, match="has a factored layer"):
+            factored_start(DesNet(config="lite"), DesNet(config="lite"))

@@ -159,19 +159,24 @@ def test_default_scales_per_config_and_reported_in_conf():
     assert macs["SobelNet"] == sum(f.sobelnet.macs(h, w) for h, w in levels)
 
 
-@pytest.mark.parametrize("config", ["fast", "paper"])
+@pytest.mark.parametrize("config", ["fast", "paper", "lite"])
 def test_sobelnet_pads_once_same_as_per_layer_padding_inside(config):
     """The level stacks pad the Sobel magnitude once and run "valid" convolutions: equal to padding before every
     convolution (the modules' own padding) wherever the padding's reach does not touch."""
+    from kornia_sobelnet.sobelnet import _SOBEL_FLOOR
+
     torch.manual_seed(0)
     net = SobelNet(config=config).eval()
-    assert net.pads_once() == (config == "fast")  # the paper's reach (14 px) would touch keypoints
+    assert net.pads_once() == (config != "paper")  # the paper's reach (14 px) would touch keypoints
     img = torch.rand(1, 1, 96, 128)
     with torch.inference_mode():
         ours = net(img)
     for i, level in [(0, img)]:
         block = net.levels[i]
-        ref = block(sobel_magnitude(level).contiguous(memory_format=net._memory_format))
+        mag = sobel_magnitude(level)
+        if config == "lite":  # 2x2 cells of the magnitude above its flat floor
+            mag = torch.nn.functional.pixel_unshuffle(mag - _SOBEL_FLOOR, 2)
+        ref = block(mag.contiguous(memory_format=net._memory_format))
         got = net._features(i, level)
         reach = sum(m.padding[0] for m in block if isinstance(m, torch.nn.Conv2d))
         torch.testing.assert_close(got[..., reach:-reach, reach:-reach], ref[..., reach:-reach, reach:-reach],

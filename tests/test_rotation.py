@@ -8,7 +8,7 @@ import pytest
 import torch
 from kornia.feature import get_laf_orientation
 
-from kornia_sobelnet import SobelNetDesNet
+from kornia_sobelnet import DesNet, SobelNetDesNet
 from kornia_sobelnet.cli import main
 from kornia_sobelnet.matching import match_descriptors
 from kornia_sobelnet.ops import centroid_orientation
@@ -99,14 +99,21 @@ needs_rot = pytest.mark.skipif(packaged_weights("desnet_fast_rot") is None, reas
 
 
 @needs_rot
-@pytest.mark.parametrize("config", ["fast", "paper"])
+@pytest.mark.parametrize("config", ["fast", "paper", "lite"])
 def test_upright_false_loads_its_own_desnet(config):
-    """``upright=False`` loads ``desnet[_fast]_rot.pth``; ``upright=True`` keeps the upright file; the SobelNet is
-    the same for both."""
+    """``upright=False`` loads ``desnet[_fast]_rot.pth`` (``lite``: the ``fast`` one, ROTATION_DESNET_CONFIG);
+    ``upright=True`` keeps the upright file; the SobelNet is the same for both."""
     rot = SobelNetDesNet(pretrained=True, config=config, upright=False)
     up = SobelNetDesNet(pretrained=True, config=config)
     name = "desnet" if config == "paper" else f"desnet_{config}"
-    for feat, file in ((rot, f"{name}_rot"), (up, name)):
+    rot_name = "desnet_fast_rot" if config == "lite" else f"{name}_rot"
+    assert SobelNetDesNet.has_packaged_weights(config, upright=False)
+    if config == "lite":
+        assert rot.desnet.conf["layers"] == DesNet(config="fast").conf["layers"] != up.desnet.conf["layers"]
+        from_files = SobelNetDesNet.from_pretrained(config="lite", upright=False)
+        assert all(torch.equal(a, b) for a, b in zip(from_files.desnet.state_dict().values(),
+                                                     rot.desnet.state_dict().values()))
+    for feat, file in ((rot, rot_name), (up, name)):
         want = load_weights(file)["state_dict"]
         got = feat.desnet.state_dict()
         assert all(torch.equal(got[k], want[k]) for k in want)
@@ -126,7 +133,7 @@ def _mma3_rot90(feat, photo) -> float:
 
 
 @needs_rot
-@pytest.mark.parametrize("config", ["fast", "paper"])
+@pytest.mark.parametrize("config", ["fast", "paper", "lite"])
 def test_rotation_variant_matches_a_photo_turned_by_90_degrees(photo, config):
     rot = SobelNetDesNet(pretrained=True, config=config, upright=False, num_features=1024,
                          desnet_precision="fp32").eval()

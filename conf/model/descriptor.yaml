@@ -2,7 +2,8 @@ _target_: kornia_sobelnet.training.modules.DescriptorModule
 _convert_: all               # plain dicts in the checkpoint, so it reloads with torch.load(weights_only=True)
 net:
   _target_: kornia_sobelnet.DesNet
-  config: ${arch}             # paper: 32-64-128 channels, 4.819 GMACs; fast: 16-32-64 + 3x3 -> 128, 1.07 GMACs
+  config: ${arch}             # paper: 32-64-128 channels, 4.819 GMACs; fast: 16-32-64 + 3x3 -> 128, 1.07 GMACs;
+                              # lite: fast with its first and last 3x3 layers factored, 0.61 GMACs
 detector:
   _target_: kornia_sobelnet.training.utils.load_sobelnet
   path: ${detector_weights}

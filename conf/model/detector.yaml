@@ -2,7 +2,8 @@ _target_: kornia_sobelnet.training.modules.DetectorModule
 _convert_: all               # plain dicts in the checkpoint, so it reloads with torch.load(weights_only=True)
 net:
   _target_: kornia_sobelnet.SobelNet
-  config: ${arch}             # paper: 5x5, 8 channels, 1.889 GMACs at 640x480; fast: 3x3, 4 channels, 2 convs
+  config: ${arch}             # paper: 5x5, 8 channels, 1.889 GMACs at 640x480; fast: 3x3, 4 channels, 2 convs;
+                              # lite: 2 levels on 2x2 cells, 8 channels, 0.138 GMACs
 teacher:                      # distillation (not in the paper): a trained SobelNet, e.g. teacher_weights=sobelnet
   _target_: kornia_sobelnet.training.utils.load_teacher
   path: ${teacher_weights}

@@ -450,7 +450,7 @@ def add_bench_parser(sub) -> None:
 
     p = bench.add_parser("memory", help="peak resident memory of one extract() on large images (fresh process)")
     p.add_argument("--sizes", default="10000x10000", help="WxH list")
-    p.add_argument("--configs", default="fast", help="comma-separated: fast, paper")
+    p.add_argument("--configs", default="fast", help="comma-separated: lite, fast, paper")
     p.add_argument("--max-keypoints", type=int, default=2048)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--whole", action="store_true", help="also the whole-image paths (no strips), for comparison")
@@ -460,7 +460,7 @@ def add_bench_parser(sub) -> None:
 
     p = bench.add_parser("train-step", help="seconds per training step of the detector / descriptor stage")
     p.add_argument("--stages", default="detector,descriptor", help="comma-separated: detector, descriptor")
-    p.add_argument("--archs", default="fast,paper", help="comma-separated: fast, paper")
+    p.add_argument("--archs", default="fast,paper", help="comma-separated: lite, fast, paper")
     p.add_argument("--steps", type=int, default=12, help="steps timed (after 2 warm-up steps)")
     p.add_argument("--conf", default="conf", help="the repository's conf/ folder")
     p.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",

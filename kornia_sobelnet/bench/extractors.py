@@ -249,9 +249,11 @@ SOBELNET_METHODS: dict[str, tuple] = {
     "sobelnet": (None, "fp32"),  # the package default (DesNet in float32)
     "sobelnet-auto": (None, "auto"),  # DesNet in bf16 where the CPU has native bf16, else float32
     "sobelnet-paper": ("paper", "fp32"),
+    "sobelnet-lite": ("lite", "fp32"),
     "sobelnet-fast": ("fast", "fp32"),
     "sobelnet-paper-bf16": ("paper", "bf16"),  # DesNet under bf16 autocast, SobelNet in float32
     "sobelnet-fast-bf16": ("fast", "bf16"),
+    "sobelnet-lite-bf16": ("lite", "bf16"),
     "sobelnet-untrained": (None, "fp32", "det:0"),
     "sobelnet-untrained-s1": (None, "fp32", "det:1"),
     "sobelnet-paper-untrained": ("paper", "fp32", "det:0"),

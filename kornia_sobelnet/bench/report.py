@@ -28,12 +28,13 @@ class Row:
     method: str
     split: str = "all"  # homography: v / i / all; multiview: scene name
     peer: bool = False  # measured in the peers' run (their networks do not change with our weights)
+    tag: str = ""  # "{tag}" in a column's source: this row's own file of that column (its own speed run)
 
     def src(self, name: str) -> str:
         """The source of a column: ``{peers}`` is ``_peers`` for a peer's row; ``{up}`` is the row's own source
-        measured on the upright validation set (``rot_snap_X`` -> ``rot_snap_up_X``)."""
+        measured on the upright validation set (``rot_snap_X`` -> ``rot_snap_up_X``); ``{tag}`` the row's tag."""
         return name.format(peers="_peers" if self.peer else "",
-                           up=self.source.replace("rot_snap_", "rot_snap_up_", 1))
+                           up=self.source.replace("rot_snap_", "rot_snap_up_", 1), tag=self.tag)
 
 
 @dataclass(frozen=True)
@@ -85,7 +86,7 @@ def _value(data: dict, method: str, split: str, key: str) -> str:
         return "-"
     if isinstance(v, int) and not isinstance(v, bool):
         return str(v)
-    if key.endswith("ratio_to_sift"):
+    if key.endswith(("ratio_to_sift", "gmacs")):
         return f"{v:.2f}"
     return f"{v:.0f}" if key in ("kpts", "corrs") else f"{v:.1f}"
 
@@ -165,19 +166,26 @@ def import_result(src: str | Path, name: str, root: str | Path) -> Path:
 
 
 # --------------------------------------------------------------------------------------------------- the tables
-#: our rows whose networks are the shipped `fast` ones (re-measured with every new weight file); every other row
-#: (the `paper` configuration, the untrained baseline, the peers) comes from the peers' run of the same benchmark
-_OURS = ("sobelnet", "sobelnet-fast-bf16", "sobelnet-bf16-vs-fp32", "sobelnet-ms", "sobelnet@sift-count",
-         "sobelnet-ms@sift-count")
+#: our rows whose networks are the default configuration's (re-measured with every new weight file or default: the
+#: untrained baseline is the default's architecture) and the `fast` configuration's; every other row (the `paper`
+#: configuration, the peers) comes from the peers' run of the same benchmark
+_OURS = ("sobelnet", "sobelnet-lite-bf16", "sobelnet-bf16-vs-fp32", "sobelnet-ms", "sobelnet@sift-count",
+         "sobelnet-ms@sift-count", "sobelnet-random", "sobelnet-fast", "sobelnet-rot")
 
 
-def _rows(source: str, pairs: tuple[tuple[str, str], ...]) -> tuple[Row, ...]:
-    return tuple(Row(label, source, m, peer=m not in _OURS) for label, m in pairs)
+def _rows(source: str, pairs: tuple[tuple[str, str], ...], fast: bool = False) -> tuple[Row, ...]:
+    """Rows of ``pairs`` from ``source``; ``fast``: with the `fast` configuration's row (its own run of the benchmark,
+    ``<source>_fast``) after the default's bf16 row."""
+    rows = tuple(Row(label, source, m, peer=m not in _OURS) for label, m in pairs)
+    if not fast:
+        return rows
+    return rows[:2] + (Row("`fast` configuration (the 0.1-0.5 default)", source.replace("{peers}", "") + "{tag}",
+                           "sobelnet-fast", tag="_fast"),) + rows[2:]
 
 
 _OURS_AND_PEERS = (
-    ("**default** (`fast`, shipped)", "sobelnet"),
-    ("default, DesNet in bf16", "sobelnet-fast-bf16"),
+    ("**default** (`lite`, shipped)", "sobelnet"),
+    ("default, DesNet in bf16", "sobelnet-lite-bf16"),
     ("`paper` configuration", "sobelnet-paper"),
     ("untrained (both networks random, seed 0)", "sobelnet-random"),
     ("OpenCV RootSIFT", "sift"),
@@ -209,16 +217,36 @@ _CHECK_COLS = (Col("%Rep@3", "rep"), Col("%Loc@1", "loc1"), Col("%M.S@5", "ms"),
 _MULTIVIEW = (Col("AUC@5 / @10 / @20", "auc5/auc10/auc20"), Col("%F-recall", "f_recall"),
               Col("fountain AUC@5", "auc5", split="fountain-P11"), Col("Herz-Jesus AUC@5", "auc5", split="Herz-Jesus-P8"),
               Col("%Inlier", "inlier"), Col("kpts", "kpts"))
-_SPEED = (Col("640x480 p50 / p90 ms", "640x480:extract:ms_per_image/640x480:extract:p90_ms"),
-          Col("x SIFT (p50)", "640x480:extract:ratio_to_sift"),
+def _speed_cols(source: str | None = None, times: str = "640x480 p50 / p90 ms", ratio: str = "x SIFT (p50)"
+                ) -> tuple[Col, Col]:
+    """The 640x480 extraction columns of a speed source: p50 / p90 ms and the p50 ratio to SIFT in the same run."""
+    return (Col(times, "640x480:extract:ms_per_image/640x480:extract:p90_ms", source=source),
+            Col(ratio, "640x480:extract:ratio_to_sift", source=source))
+
+
+_SPEED = (*_speed_cols(),
           Col("SobelNet / DesNet ms", "640x480:SobelNet:ms_per_image/640x480:DesNet:ms_per_image"),
           Col("1280x960 p50 / p90 ms", "1280x960:extract:ms_per_image/1280x960:extract:p90_ms"))
-_SPEED_ROWS = (("**default** (`fast`, thread policy)", "sobelnet"), ("`paper` configuration", "sobelnet-paper"),
+_SPEED_ROWS = (("**default** (`lite`, thread policy)", "sobelnet"), ("`fast` configuration", "sobelnet-fast"),
+               ("`paper` configuration", "sobelnet-paper"),
                ("default + a coarser scale, `image_scales=(1.0, 0.7071)`", "sobelnet-ms"),
                ("OpenCV RootSIFT", "sift"), ("OpenCV ORB", "orb"), ("XFeat", "xfeat"))
 _CONTROL_ROWS = (("default, torch's fixed threads", "sobelnet-fixed-threads"),
                  ("default, one thread", "sobelnet-one-thread"), ("XFeat, one thread", "xfeat-one-thread"),
                  ("XFeat under the default's thread policy", "xfeat-thread-policy"))
+
+def _lite_descriptor_rows(root: Path) -> tuple[Row, ...]:
+    """The ``lite`` DesNet's alternatives and its run's snapshots (``docs/results/val_lite_ds2_<step>.json``)."""
+    results = root / "docs" / "results"
+    steps = sorted(int(p.stem.rsplit("_", 1)[1]) for p in results.glob("val_lite_ds2_*.json"))
+    shipped = json.loads((results / "shipped.json").read_text()).get("desnet_lite_step") \
+        if (results / "shipped.json").is_file() else None
+    return (Row("0.5.0's `fast` DesNet (every 3x3 layer whole)", "val_lite_s2d2_tfast_900", "sobelnet"),
+            Row("`fast` with a 1x1 last layer, step 750", "val_lite_desnet_1x1_750", "sobelnet"),
+            Row("four 3x3 layers factored, step 500", "val_lite_ds4_500", "sobelnet")) + tuple(
+        Row(f"**`lite`, step {st} (shipped)**" if st == shipped else f"`lite`, step {st}", f"val_lite_ds2_{st}",
+            "sobelnet") for st in steps)
+
 
 def _rotation_snapshots(root: Path) -> tuple[Row, ...]:
     """The rotation runs' snapshots on the rotation validation family (``docs/results/rot_snap_<run>_<step>.json``,
@@ -242,8 +270,8 @@ def _rotation_snapshots(root: Path) -> tuple[Row, ...]:
 #: the rotation trade-off: every row from the same run of each benchmark (rotation validation family, upright
 #: validation, test, speed)
 _ROTATION_ROWS = (
-    ("default (`fast`, upright)", "sobelnet"),
-    ("**rotation variant** (`fast`, `upright=False`)", "sobelnet-rot"),
+    ("default (`lite`, upright)", "sobelnet"),
+    ("**rotation variant** (`lite` SobelNet, `fast` rotation DesNet, `upright=False`)", "sobelnet-rot"),
     ("`paper` (upright)", "sobelnet-paper"),
     ("`paper`, `upright=False` (the paper's [-90, 90] recipe)", "sobelnet-paper-rot"),
     ("untrained (both networks random, seed 0)", "sobelnet-random"),
@@ -254,16 +282,16 @@ _ROTATION_ROWS = (
 )
 _ROTATION_COLS = (
     Col("rotated %Rep@3", "rep"), Col("rotated %Ori@15", "ori15"), Col("rotated %MMA@1 / @3 / H@3", "mma1/mma3/h3"),
-    Col("upright val %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="rot_valup"),
-    Col("test %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="rot_test"),
-    Col("640x480 ms p50 / p90", "640x480:extract:ms_per_image/640x480:extract:p90_ms", source="rot_speed"),
-    Col("x SIFT", "640x480:extract:ratio_to_sift", source="rot_speed"),
+    Col("upright val %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="rot_valup{peers}"),
+    Col("test %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="rot_test{peers}"),
+    *_speed_cols("rot_speed", "640x480 ms p50 / p90", "x SIFT"),
 )
 
-_THROUGHPUT_ROWS = (("**default**, `extract` (1 decode thread + writer process)", "sobelnet@workers 1"),
-                    ("default, 2 decode threads", "sobelnet@workers 2"),
-                    ("default, plain loop (decode, extract, write in turn)", "sobelnet@plain loop"),
-                    ("default, `--engine ray --workers 2` (local Ray, 1 thread per worker)", "sobelnet@ray 2"),
+_THROUGHPUT_ROWS = (("**`fast`** (the 0.5.0 default), `extract` (1 decode thread + writer process)",
+                     "sobelnet@workers 1"),
+                    ("`fast`, 2 decode threads", "sobelnet@workers 2"),
+                    ("`fast`, plain loop (decode, extract, write in turn)", "sobelnet@plain loop"),
+                    ("`fast`, `--engine ray --workers 2` (local Ray, 1 thread per worker)", "sobelnet@ray 2"),
                     ("OpenCV RootSIFT, plain loop", "sift@plain loop"),
                     ("OpenCV RootSIFT, 1 decode thread + writer process", "sift@workers 1"),
                     ("OpenCV RootSIFT, 2 decode threads", "sift@workers 2"))
@@ -274,21 +302,20 @@ _TRAIN_STEP_ROWS = tuple(Row(f"{stage}, `{arch}`" + (", 0.4.0's loss and samplin
 
 TABLES: dict[str, Table] = {
     "readme": Table(
-        _rows("val_homography{peers}", _OURS_AND_PEERS[:7]),
+        _rows("val_homography{peers}", _OURS_AND_PEERS[:7], fast=True),
         (Col("validation %MMA@1 / @3 / H@3", "mma1/mma3/h3"),
-         Col("test %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="test_homography{peers}"),
-         Col("test %Rep@3", "rep", source="test_homography{peers}"),
-         Col("640x480 ms p50 / p90 idle", "640x480:extract:ms_per_image/640x480:extract:p90_ms", source="speed"),
-         Col("x SIFT", "640x480:extract:ratio_to_sift", source="speed"),
+         Col("test %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="test_homography{peers}{tag}"),
+         Col("test %Rep@3", "rep", source="test_homography{peers}{tag}"),
+         *_speed_cols("speed", "640x480 ms p50 / p90 idle", "x SIFT"),
          Col("p90 ms, one busy core", "640x480:extract:p90_ms", source="speed_load1")),
         note="Validation: `bench make-val` (200 pairs from 40 held-out photos). Test: `../shared/data/homography` "
              "(22 real pairs). 2048 keypoints, NMS 5 (ours), mutual-NN matching, RANSAC 3 px. Speed: the same 8-bit "
              "640x480 image through each method's public path, 2 threads on a 2-core CPU; \"-\": not measured "
              "(the bf16 and untrained rows have the default's networks)."),
     "validation": Table(_rows("val_homography{peers}", _OURS_AND_PEERS + (
-        ("default + a coarser scale, `image_scales=(1.0, 0.7071)`", "sobelnet-ms"),)), _HOMOGRAPHY),
+        ("default + a coarser scale, `image_scales=(1.0, 0.7071)`", "sobelnet-ms"),), fast=True), _HOMOGRAPHY),
     "precision": Table((Row("**DesNet in float32** (default)", "val_homography", "sobelnet"),
-                        Row("DesNet in bf16", "val_homography", "sobelnet-fast-bf16"),
+                        Row("DesNet in bf16", "val_homography", "sobelnet-lite-bf16"),
                         Row("bf16 features of the first image against float32 ones of the second",
                             "val_homography", "sobelnet-bf16-vs-fp32")),
                        (Col("validation %M.S@5", "ms"), Col("validation %MMA@1 / @3 / @5", "mma1/mma3/mma5"),
@@ -337,16 +364,51 @@ TABLES: dict[str, Table] = {
         _CHECK_COLS, note="Validation benchmark, the shipped `fast` DesNet in every row, 2048 keypoints, NMS 5. The "
                           "same network (0.108 GMACs), so the same speed. Chosen: the highest mean of MMA@1, MMA@3 "
                           "and H@3."),
+    "lite_detector": Table((
+        Row("0.5.0's `fast` SobelNet (4 channels, full resolution)", "val_loc5_600", "sobelnet"),
+        Row("`lite`, with biases, from scratch, `paper` SobelNet teacher, step 500", "val_lite_s2d2_biased_500",
+            "sobelnet"),
+        Row("`lite` without biases, from scratch, `paper` SobelNet teacher, step 500", "val_lite_s2d2_500", "sobelnet"),
+        Row("one level (`scales=(1.0,)`), with biases, step 500", "val_lite_s2d1_biased_500", "sobelnet"),
+        Row("one level (`scales=(1.0,)`), step 600", "val_lite_s2d1_600", "sobelnet"),
+        Row("`lite` + 0.5.0's `fast` SobelNet as the teacher, step 300", "val_lite_s2d2_tfast_300", "sobelnet"),
+        Row("`lite` + 0.5.0's `fast` SobelNet as the teacher, step 600", "val_lite_s2d2_tfast_600", "sobelnet"),
+        Row("**`lite` + 0.5.0's `fast` SobelNet as the teacher, step 900 (shipped)**", "val_lite_s2d2_tfast_900",
+            "sobelnet")),
+        _CHECK_COLS, note="Validation benchmark, the 0.5.0 `fast` DesNet in every row, 2048 keypoints, NMS 5. "
+                          "SobelNet GMACs at 640x480: `fast` 0.108, `lite` 0.138, one level 0.088. Chosen: the "
+                          "highest mean of MMA@1, MMA@3 and H@3."),
+    "lite_descriptor": Table(_lite_descriptor_rows,
+                             _CHECK_COLS + (Col("viewpoint MMA@1 / @3", "mma1/mma3", split="v"),),
+                             note="Validation benchmark, the shipped `lite` SobelNet in every row, 2048 keypoints, "
+                                  "NMS 5. DesNet GMACs at 640x480: `fast` 1.07, last layer 1x1 0.76, `lite` (first "
+                                  "and last 3x3 layers factored) 0.61, four layers factored 0.31. Chosen: the highest "
+                                  "mean of MMA@1, MMA@3 and H@3."),
+    "configurations": Table((
+        Row("**default** (`lite`)", "val_homography", "sobelnet"),
+        Row("`fast` (the 0.1-0.5 default)", "val_homography_fast", "sobelnet-fast"),
+        Row("`paper` (Fig. 1, Fig. 2)", "val_homography_peers", "sobelnet-paper"),
+        Row("`lite` SobelNet + `fast` DesNet", "val_lite_s2d2_tfast_900", "sobelnet", tag="_lite_fast_desnet"),
+        Row("`lite` SobelNet + four factored DesNet layers (500 steps)", "val_lite_ds4_500", "sobelnet",
+            tag="_lite_ds4"),
+        Row("OpenCV RootSIFT", "val_homography_peers", "sift")),
+        (Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
+         Col("viewpoint MMA@3", "mma3", split="v"),
+         Col("SobelNet + DesNet GMACs", "640x480:SobelNet:gmacs/640x480:DesNet:gmacs", source="speed{tag}"),
+         *_speed_cols("speed{tag}")),
+        note="Validation benchmark (2048 keypoints, NMS 5, mutual NN, RANSAC 3 px) and `bench speed` (the same "
+             "8-bit 640x480 image, 2 threads, idle; each speed run times OpenCV SIFT too, so x SIFT is within its "
+             "run). The rows with their own speed run use `--weights` folders of the runs in docs/training.md."),
     "selection": Table(_snapshots, _SELECTION),
     "checks": Table((Row("NMS 3", "val_nms3", "sobelnet"), Row("**NMS 5, score_ratio 0.001 (default)**",
                                                                  "val_homography", "sobelnet"),
                      Row("NMS 9", "val_nms9", "sobelnet"), Row("NMS 15", "val_nms15", "sobelnet"),
                      Row("score_ratio 0.0001", "val_sr0.0001", "sobelnet"),
                      Row("score_ratio 0.01", "val_sr0.01", "sobelnet")), _CHECK_COLS),
-    "test": Table(_rows("test_homography{peers}", _OURS_AND_PEERS), _HOMOGRAPHY),
+    "test": Table(_rows("test_homography{peers}", _OURS_AND_PEERS, fast=True), _HOMOGRAPHY),
     "test_paper": Table(_rows("test_paper{peers}", _OURS_AND_PEERS), _CHECK_COLS),
     "multiview": Table(_rows("multiview{peers}", _OURS_AND_PEERS), _MULTIVIEW),
-    "rotation": Table(tuple(Row(label, "rot_val", m) for label, m in _ROTATION_ROWS), _ROTATION_COLS,
+    "rotation": Table(_rows("rot_val{peers}", _ROTATION_ROWS), _ROTATION_COLS,
                       note="Rotated: `bench make-val --families rotation` (200 pairs: 40 held-out photos, each turned "
                            "by 45-315 degrees). Upright val: the validation set above. Test: "
                            "`../shared/data/homography`. 2048 keypoints, NMS 5 (ours), mutual NN, RANSAC 3 px; speed "
@@ -371,9 +433,17 @@ TABLES: dict[str, Table] = {
                          Col("writer process MB at 10 / 50 / 90 %", "rss_writer_10/rss_writer_50/rss_writer_90")),
                         precision_col=False,
                         note="`kornia-sobelnet extract ../shared/data/train --format h5` (1 952 photos of 9 "
-                             "collections, 321-640 px high and 333-640 px wide), 2048 keypoints, NMS 5, the default "
-                             "`--workers 1`; resident memory read from /proc every 0.5 s."),
+                             "collections, 321-640 px high and 333-640 px wide) with 0.5.0's default networks "
+                             "(`fast`), 2048 keypoints, NMS 5, the default `--workers 1`; resident memory read from "
+                             "/proc every 0.5 s."),
     "speed": Table(_rows("speed", _SPEED_ROWS), _SPEED, precision_col=True),
-    "speed_load": Table(_rows("speed_load1", _SPEED_ROWS + _CONTROL_ROWS), _SPEED, precision_col=True,
+    "speed_budget": Table((
+        Row("**default**, torch's threads (as `SobelNetDesNet()` runs)", "speed_budget", "sobelnet-fixed-threads"),
+        Row("default, `realtime=True` (thread policy: the command line)", "speed_budget", "sobelnet"),
+        Row("OpenCV RootSIFT", "speed_budget", "sift")), _SPEED,
+        note="Idle, 60 interleaved rounds, 2 threads, 2048 keypoints, NMS 5 (ours); as in every speed run, glibc's "
+             "malloc is warmed for the whole process (`perf.warm_malloc`, which `realtime=True` also does)."),
+    "speed_load": Table(_rows("speed_load1", tuple(r for r in _SPEED_ROWS if r[1] != "sobelnet-fast") + _CONTROL_ROWS),
+                        _SPEED, precision_col=True,
                         note="One busy background process (`--load 1`)."),
 }
