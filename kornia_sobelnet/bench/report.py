@@ -391,6 +391,10 @@ TABLES: dict[str, Table] = {
         Row("`lite` SobelNet + `fast` DesNet", "val_lite_s2d2_tfast_900", "sobelnet", tag="_lite_fast_desnet"),
         Row("`lite` SobelNet + four factored DesNet layers (500 steps)", "val_lite_ds4_500", "sobelnet",
             tag="_lite_ds4"),
+        Row("default, `image_scales=(1.0, 0.7071)`", "val_homography", "sobelnet-ms"),
+        Row("default, `image_scales=(1.0, 0.5)`", "val_lite_ms05", "sobelnet", tag="_lite_ms05"),
+        Row("default, `image_scales=(0.7071, 0.5)` (no full-resolution scale)", "val_lite_msb", "sobelnet-ms-budget",
+            tag="_lite_msb"),
         Row("OpenCV RootSIFT", "val_homography_peers", "sift")),
         (Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
          Col("viewpoint MMA@3", "mma3", split="v"),
@@ -398,7 +402,8 @@ TABLES: dict[str, Table] = {
          *_speed_cols("speed{tag}")),
         note="Validation benchmark (2048 keypoints, NMS 5, mutual NN, RANSAC 3 px) and `bench speed` (the same "
              "8-bit 640x480 image, 2 threads, idle; each speed run times OpenCV SIFT too, so x SIFT is within its "
-             "run). The rows with their own speed run use `--weights` folders of the runs in docs/training.md."),
+             "run). The rows with their own speed run use `--weights` folders of the runs in docs/training.md, or "
+             "`--image-scales`; the thread policy of `realtime=True` in every row."),
     "selection": Table(_snapshots, _SELECTION),
     "checks": Table((Row("NMS 3", "val_nms3", "sobelnet"), Row("**NMS 5, score_ratio 0.001 (default)**",
                                                                  "val_homography", "sobelnet"),
