@@ -12,7 +12,7 @@ from .ops import can_fuse, check_dtype, check_image, fused_conv, graph_capture, 
 from .sobelnet import _conv_macs
 from .weights import PretrainedMixin, config_weights_name, resolve_config
 
-__all__ = ["DesNet", "desnet_default_conf", "desnet_configs"]
+__all__ = ["DesNet", "desnet_default_conf", "desnet_configs", "is_factored"]
 
 #: (out_channels, kernel, stride) per layer. Fig. 2's legend names 3x3/s2, 3x3/s1 and 5x5/s1 convolutions; this
 #: VGG-like stack of three [3x3/s2, 3x3/s1] stages plus a final 5x5 conv costs exactly Table IV's 4.819 GMACs at
@@ -41,6 +41,11 @@ def _check_layer(layer: Any) -> tuple[int, ...]:
     if len(out) not in (3, 4) or min(out[:3]) < 1 or (len(out) == 4 and out[3] not in (0, 1)):
         raise ValueError(f"a DesNet layer is (channels, kernel, stride[, factored 0 | 1]), got {tuple(layer)!r}")
     return out
+
+
+def is_factored(layer: tuple[int, ...]) -> bool:
+    """Whether a (checked) ``layers`` entry is a factored layer: a depthwise k x k, then a 1x1 convolution."""
+    return len(layer) == 4 and bool(layer[3])
 
 
 class DesNet(PretrainedMixin, nn.Module):
@@ -76,8 +81,9 @@ class DesNet(PretrainedMixin, nn.Module):
         self.conf["layers"] = tuple(_check_layer(layer) for layer in self.conf["layers"])
         layers: list[nn.Module] = []
         c_in = 1
-        for i, (c_out, k, s, *factored) in enumerate(self.conf["layers"]):
-            if factored and factored[0]:  # a k x k depthwise convolution, then a 1x1 one (no ReLU between)
+        for i, layer in enumerate(self.conf["layers"]):
+            c_out, k, s = layer[:3]
+            if is_factored(layer):  # a k x k depthwise convolution, then a 1x1 one (no ReLU between)
                 layers += [nn.Conv2d(c_in, c_in, k, stride=s, padding=k // 2, groups=c_in, bias=False),
                            nn.Conv2d(c_in, c_out, 1)]
             else:

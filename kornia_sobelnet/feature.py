@@ -70,6 +70,11 @@ def desnet_config(config: str, upright: bool = True) -> str:
     return config if upright else ROTATION_DESNET_CONFIG.get(config, config)
 
 
+def _desnet_weights(config: str, upright: bool) -> str:
+    """The packaged weights name of the DesNet ``SobelNetDesNet(config=config, upright=...)`` loads."""
+    return config_weights_name("desnet", desnet_config(config, upright), upright)
+
+
 #: The wide-baseline multi-scale setting measured in docs/results.md (``SobelNetDesNet(image_scales=WIDE_BASELINE)``).
 WIDE_BASELINE_SCALES: tuple[float, ...] = (1.0, 0.7071)
 
@@ -345,7 +350,7 @@ class SobelNetDesNet(LocalFeature):
             dconf = desnet_config(config, upright)
             desnet = DesNet(pretrained=pretrained and upright, config=dconf)
             if pretrained and not upright:
-                desnet.load_from(config_weights_name("desnet", dconf, upright=False))
+                desnet.load_from(_desnet_weights(config, upright=False))
         self._thread_policy = ThreadPolicy() if conf["threads"] == "auto" else None
         detector = SobelNetDetector(sobelnet, **{k: conf[k] for k in detector_default_conf})
         super().__init__(detector, DesNetDescriptor(desnet, conf["desnet_precision"], conf["image_scales"],
@@ -381,9 +386,8 @@ class SobelNetDesNet(LocalFeature):
     def has_packaged_weights(config: str = DEFAULT_CONFIG, upright: bool = True) -> bool:
         """True when the package ships trained SobelNet and DesNet weights for ``config`` (``upright=False``: the
         rotation-trained DesNet)."""
-        desnet = config_weights_name("desnet", desnet_config(config, upright), upright)
         return (packaged_weights(config_weights_name("sobelnet", config)) is not None
-                and packaged_weights(desnet) is not None)
+                and packaged_weights(_desnet_weights(config, upright)) is not None)
 
     @classmethod
     def from_pretrained(cls, path: str | Path | None = None, *, sobelnet: str | Path | None = None,
@@ -403,8 +407,7 @@ class SobelNetDesNet(LocalFeature):
                 raise FileNotFoundError(f"{path} holds neither sobelnet.pth nor desnet.pth")
         _check_config(config)
         sn = SobelNet.from_pretrained(sobelnet if sobelnet is not None else config_weights_name("sobelnet", config))
-        dn = DesNet.from_pretrained(desnet if desnet is not None
-                                    else config_weights_name("desnet", desnet_config(config, upright), upright))
+        dn = DesNet.from_pretrained(desnet if desnet is not None else _desnet_weights(config, upright))
         return cls(pretrained=False, sobelnet=sn, desnet=dn, upright=upright, **conf).eval()
 
     def compile_networks(self, **compile_kwargs: Any) -> SobelNetDesNet:

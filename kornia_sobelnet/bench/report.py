@@ -201,11 +201,16 @@ _SELECTION = (Col("%M.S@5", "ms"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@1 / @
 
 
 
+def _shipped(root: Path) -> dict:
+    """``docs/results/shipped.json``: the steps of the shipped weights and their runs' state ({} where absent)."""
+    path = root / "docs" / "results" / "shipped.json"
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
 def _snapshots(root: Path) -> tuple[Row, ...]:
     """The shipped run's snapshots (``docs/results/val_snap_<step>.json``) between its start and the 0.1.x file."""
     steps = sorted(int(p.stem.rsplit("_", 1)[1]) for p in (root / "docs" / "results").glob("val_snap_*.json"))
-    shipped = json.loads((root / "docs" / "results" / "shipped.json").read_text())["desnet_fast_step"] \
-        if (root / "docs" / "results" / "shipped.json").is_file() else None
+    shipped = _shipped(root).get("desnet_fast_step")
     return (Row("warm start: the first release's `desnet_fast.pth` (2750 steps)", "val_start", "sobelnet"),
             *(Row(f"**step {n} (shipped)**" if n == shipped else f"step {n}", f"val_snap_{n}", "sobelnet")
               for n in steps),
@@ -237,10 +242,8 @@ _CONTROL_ROWS = (("default, torch's fixed threads", "sobelnet-fixed-threads"),
 
 def _lite_descriptor_rows(root: Path) -> tuple[Row, ...]:
     """The ``lite`` DesNet's alternatives and its run's snapshots (``docs/results/val_lite_ds2_<step>.json``)."""
-    results = root / "docs" / "results"
-    steps = sorted(int(p.stem.rsplit("_", 1)[1]) for p in results.glob("val_lite_ds2_*.json"))
-    shipped = json.loads((results / "shipped.json").read_text()).get("desnet_lite_step") \
-        if (results / "shipped.json").is_file() else None
+    steps = sorted(int(p.stem.rsplit("_", 1)[1]) for p in (root / "docs" / "results").glob("val_lite_ds2_*.json"))
+    shipped = _shipped(root).get("desnet_lite_step")
     return (Row("0.5.0's `fast` DesNet (every 3x3 layer whole)", "val_lite_s2d2_tfast_900", "sobelnet"),
             Row("`fast` with a 1x1 last layer, step 750", "val_lite_desnet_1x1_750", "sobelnet"),
             Row("four 3x3 layers factored, step 500", "val_lite_ds4_500", "sobelnet")) + tuple(
@@ -255,8 +258,7 @@ def _rotation_snapshots(root: Path) -> tuple[Row, ...]:
     for path in (root / "docs" / "results").glob("rot_snap_[fp]*_*.json"):
         run, step = path.stem.removeprefix("rot_snap_").rsplit("_", 1)
         found.append((run, int(step)))
-    shipped = json.loads((root / "docs" / "results" / "shipped.json").read_text()) \
-        if (root / "docs" / "results" / "shipped.json").is_file() else {}
+    shipped = _shipped(root)
     rows = []
     for run, step in sorted(found):
         method = "sobelnet-paper-rot" if run.startswith("paper") else "sobelnet-rot"

@@ -16,7 +16,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from ..desnet import DesNet
+from ..desnet import DesNet, is_factored
 from ..weights import save_weights
 
 __all__ = ["factored_start", "rank1_factors", "main"]
@@ -45,7 +45,7 @@ def _layers(net: DesNet) -> list[list[nn.Conv2d]]:
     convs = [m for m in net.net if isinstance(m, nn.Conv2d)]
     out, i = [], 0
     for layer in net.conf["layers"]:
-        n = 2 if len(layer) == 4 and layer[3] else 1
+        n = 2 if is_factored(layer) else 1
         out.append(convs[i : i + n])
         i += n
     return out
