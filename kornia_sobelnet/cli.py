@@ -308,8 +308,9 @@ def shard_arg_type(text: str) -> tuple[int, int]:
 
 #: oneDNN's cache of convolution primitives, one set per input shape (default 1024 sets): over a collection of
 #: photos of many sizes it held hundreds of MB (docs/collections.md); a program's setting, made by the command
-#: line only (never by the library), where the user has not set it
-ONEDNN_CACHE_CAPACITY = "16"
+#: line only (never by the library), where the user has not set it. 64: the default's ~15 convolutions at two
+#: image sizes with two scales each (16 made every second size rebuild its primitives: docs/results.md)
+ONEDNN_CACHE_CAPACITY = "64"
 
 
 def main(argv: list[str] | None = None) -> int:

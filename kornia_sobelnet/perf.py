@@ -98,6 +98,7 @@ class _Arms:
         self._interval = self.explore_every
         self._next = self.explore_every
         self._explored: tuple[int, int] | None = None  # (explored count, best before the try)
+        self._best: int | None = None  # the last choice
         self._times: dict[int, collections.deque] = {}
         self._calls = 0
         self._tries = 0
@@ -114,24 +115,43 @@ class _Arms:
         cands = self.candidates(n)
         for k in cands:
             self._times.setdefault(k, collections.deque(maxlen=self.window))
-        counts = [len(self._times[k]) for k in cands]
-        if min(counts) < 3:  # first 3 timings of each count, taken in turn (a cold first call hits them alike)
-            return cands[counts.index(min(counts))]
+        if len(self._times[n]) < 3:  # the user's count first: its first 3 timings (a cold first call among them)
+            return n
         self._calls += 1
-        best = min(cands, key=self._median)
+        known = [k for k in cands if self._times[k]]
+        best = min(known, key=self._score)
+        recheck = max(2, self.explore_every // 8)
         if self._explored is not None:  # the last call was a try: was it faster than the choice's median?
             k_try, before = self._explored
-            promising = best != before or (self._times[k_try] and self._times[k_try][-1] < self._median(before))
+            promising = best != before or (self._times[k_try] and self._times[k_try][-1] < self._score(before))
             self._interval = self.explore_every if promising else min(2 * self._interval, self.max_interval)
+            if promising and self._stalls(before):  # left a stalled count: the load may have been a burst
+                self._interval = recheck
             self._next = self._calls + self._interval
             self._explored = None
-        if self._calls >= self._next and len(cands) > 1:
+        elif self._best is not None and best != self._best and self._stalls(self._best):
+            self._interval = recheck  # the choice moved off a count that stalls: look back at it soon
+            self._next = self._calls + recheck
+        self._best = best
+        untried = [k for k in cands if not self._times[k]]
+        if len(cands) > 1 and (untried or self._calls >= self._next or self._stalls(best)):
             others = [k for k in cands if k != best]
-            k = others[self._tries % len(others)]
+            k = untried[0] if untried else others[self._tries % len(others)]
             self._tries += 1
             self._explored = (k, best)
             return k
         return best
+
+    def _score(self, k: int) -> float:
+        """Count ``k``'s recent median; a stalling count's is that of its last 3 calls (its older, fast ones no
+        longer describe the machine)."""
+        return statistics.median(list(self._times[k])[-3:]) if self._stalls(k) else self._median(k)
+
+    def _stalls(self, k: int) -> bool:
+        """Whether count ``k``'s last 3 calls all took over twice its fastest recent one: another process has
+        taken a core (idle jitter stays well below that; a stalled parallel region costs 5-10x)."""
+        t = self._times[k]
+        return len(t) >= 3 and min(list(t)[-3:]) > 2.0 * min(t)
 
     def record(self, k: int, ms_per_mpx: float) -> None:
         self._times.setdefault(k, collections.deque(maxlen=self.window)).append(ms_per_mpx)
@@ -151,6 +171,11 @@ class ThreadPolicy:
     faster, one call tries it after ``explore_every`` calls; the interval doubles (up to ``max_interval``) each
     time a try is slower than the current choice and falls back to ``explore_every`` when it is faster, so a steady
     machine pays for very few slow calls and a machine that became idle again is noticed within a few tries.
+    The policy starts with the user's count: 3 calls, then one call of each other count (a machine loaded from the
+    start switches after 4 calls, an idle one pays for one slower call per image size), and it tries another count
+    at once when the chosen one stalls: its last 3 calls each took over twice its fastest recent call. A count left because it stalled is tried
+    again after ``explore_every // 8`` calls (then at doubling intervals while it stays slow), so a burst of load
+    costs a few calls on fewer threads, not ``explore_every``.
     The user's ``torch.get_num_threads()`` is restored after every call. Calls from several Python threads
     at once are safe: the thread count is process-wide, so one call at a time runs under the policy and the others
     run with the count as it is, unrecorded.

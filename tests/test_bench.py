@@ -177,6 +177,26 @@ def test_speed_times_every_method_from_the_same_uint8_image(monkeypatch):
     assert {(r.method, r.part) for r in rows} >= {("sobelnet", "extract"), ("sift", "extract"), ("sobelnet", "DesNet")}
 
 
+def test_interleaved_rounds_rotate_the_order(monkeypatch):
+    """Each round starts one job further on: every job takes every place, so none always runs right after the
+    same one (the call after OpenCV SIFT is the slow one on a 2-core CPU)."""
+    pytest.importorskip("cv2")
+    from kornia_sobelnet.bench import speed
+
+    assert speed._rotated([1, 2, 3], 0) == [1, 2, 3] and speed._rotated([1, 2, 3], 4) == [2, 3, 1]
+    order = []
+    orig = speed.time_once
+    monkeypatch.setattr(speed, "time_once", lambda fn, device="cpu": order.append(fn) or orig(fn, device))
+    rows = speed.run_speed(["sobelnet-fixed-threads", "sift"], [(60, 80)], num_features=50, warmup=0, repeats=4)
+    n = len(rows)  # one job per row: extract (both), SobelNet and DesNet (ours)
+    rounds = [order[i * n:(i + 1) * n] for i in range(4)]
+    assert all(len(set(r)) == n for r in rounds)
+    firsts = [r[0] for r in rounds]
+    assert len(set(firsts)) == 4 and firsts[1] == rounds[0][1]  # round r starts at job r
+    after_first = {r[1] for r in rounds}
+    assert len(after_first) > 1
+
+
 def test_speed_cli_both_configs_bf16_and_malloc(tmp_path, capsys):
     assert main(["bench", "speed", "--methods", "sobelnet-paper,sobelnet-fast", "--sizes", "160x120", "--warmup", "1",
                  "--repeats", "2", "--precision", "bf16", "--tune-malloc", "--out", str(tmp_path)]) == 0

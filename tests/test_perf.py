@@ -11,21 +11,16 @@ from kornia_sobelnet.perf import ThreadPolicy
 def test_policy_follows_the_measured_times_both_ways():
     pol = ThreadPolicy(window=4, explore_every=5)
     assert pol.candidates(2) == [2, 1] and pol.candidates(8) == [8, 4, 1] and pol.candidates(1) == [1]
-    # each candidate is measured three times first, in turn, all threads first
-    seq = []
-    for _ in range(6):
-        k = pol.choose(2)
-        seq.append(k)
-        pol.record(k, 10.0 if k == 2 else 20.0)  # idle: 2 threads are faster
-    assert seq == [2, 1, 2, 1, 2, 1]
+    # the user's count first (3 calls), then one call of the other count
     picks = []
-    for _ in range(40):
+    for _ in range(46):
         k = pol.choose(2)
         picks.append(k)
-        pol.record(k, 10.0 if k == 2 else 20.0)
+        pol.record(k, 10.0 if k == 2 else 20.0)  # idle: 2 threads are faster
     tries = [i for i, k in enumerate(picks) if k == 1]
-    # the first try after 5 calls; each confirmed try doubles the interval to the next one (10, then 20 calls)
-    assert tries[0] == 4 and tries[1] - tries[0] == 11 and tries[2] - tries[1] == 21, tries
+    # 3 calls to time the user's count, one of the other; each confirmed try doubles the interval to the next one
+    # (10, then 20 calls)
+    assert picks[:4] == [2, 2, 2, 1] and tries[1] - tries[0] == 11 and tries[2] - tries[1] == 21, tries
     # the machine gets busy: 2 threads now stall (every parallel region waits for a parked thread); the chosen
     # count's own timings flip the choice at once, no try needed
     for _ in range(4):
@@ -38,6 +33,48 @@ def test_policy_follows_the_measured_times_both_ways():
         seen.append(k)
         pol.record(k, 9.0 if k == 2 else 20.0)
     assert seen[-10:] == [2] * 10
+
+
+def test_policy_tries_fewer_threads_at_once_when_its_count_stalls():
+    """Another process takes a core: the chosen count's calls take 10x as long. Within 3 such calls the policy
+    tries the other count (no waiting for ``explore_every``) and keeps it while the load lasts; idle jitter below
+    twice the fastest call starts no try."""
+    pol = ThreadPolicy(window=8, explore_every=24)
+    picks = []
+    for i in range(40):
+        k = pol.choose(2)
+        picks.append(k)
+        jitter = 1.9 if i % 5 == 0 else 1.0  # every fifth call nearly twice as slow: no stall
+        pol.record(k, (10.0 * jitter if i < 20 else 100.0) if k == 2 else 25.0)
+    assert picks[:20] == [2, 2, 2, 1] + [2] * 16
+    assert picks[20:23] == [2, 2, 2] and picks[23:26] == [1] * 3, picks
+    # while the load lasts, the stalled count is looked at again at doubling intervals (after 3, then 6 calls)
+    assert picks[26:] == [2] + [1] * 6 + [2] + [1] * 6, picks
+
+
+def test_policy_returns_to_all_threads_soon_after_a_burst_of_load():
+    """Four calls of load (another process for a moment): the policy leaves all threads, and a few calls later looks
+    back at them and returns, instead of staying on one thread until its next regular try."""
+    pol = ThreadPolicy(window=8, explore_every=24)
+    picks = []
+    for i in range(80):
+        k = pol.choose(2)
+        picks.append(k)
+        busy = 30 <= i < 34
+        pol.record(k, (40.0 if busy else 10.0) if k == 2 else (25.0 if busy else 16.0))
+    assert picks[33:36] == [1, 1, 1] and picks[36:60] == [2] * 24, picks
+
+
+def test_policy_loaded_from_the_start_switches_after_four_calls():
+    """The machine is busy before the first call: after the user's 3 calls the one try of one thread is faster, and
+    the policy stays there, looking back at all threads only at doubling intervals."""
+    pol = ThreadPolicy(window=8, explore_every=24)
+    picks = []
+    for _ in range(60):
+        k = pol.choose(2)
+        picks.append(k)
+        pol.record(k, 200.0 if k == 2 else 30.0)
+    assert picks[:4] == [2, 2, 2, 1] and picks.count(2) <= 5, picks
 
 
 def test_policy_restores_the_user_setting_and_ignores_nesting():

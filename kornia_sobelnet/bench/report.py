@@ -240,15 +240,24 @@ _CONTROL_ROWS = (("default, torch's fixed threads", "sobelnet-fixed-threads"),
                  ("default, one thread", "sobelnet-one-thread"), ("XFeat, one thread", "xfeat-one-thread"),
                  ("XFeat under the default's thread policy", "xfeat-thread-policy"))
 
+def _steps(root: Path, prefix: str) -> list[int]:
+    """The steps of the snapshot results ``docs/results/<prefix><step>.json``, in order."""
+    return sorted(int(p.stem.rsplit("_", 1)[1]) for p in (root / "docs" / "results").glob(f"{prefix}*.json"))
+
+
 def _lite_descriptor_rows(root: Path) -> tuple[Row, ...]:
-    """The ``lite`` DesNet's alternatives and its run's snapshots (``docs/results/val_lite_ds2_<step>.json``)."""
-    steps = sorted(int(p.stem.rsplit("_", 1)[1]) for p in (root / "docs" / "results").glob("val_lite_ds2_*.json"))
+    """The ``lite`` DesNet's alternatives and its runs' snapshots (``docs/results/val_lite_ds2_<step>.json``; the
+    descriptor-teacher run ``val_lite_sddh_<step>``, the stride-16 DesNet ``val_lite_w16_<step>``)."""
     shipped = _shipped(root).get("desnet_lite_step")
     return (Row("0.5.0's `fast` DesNet (every 3x3 layer whole)", "val_lite_s2d2_tfast_900", "sobelnet"),
             Row("`fast` with a 1x1 last layer, step 750", "val_lite_desnet_1x1_750", "sobelnet"),
             Row("four 3x3 layers factored, step 500", "val_lite_ds4_500", "sobelnet")) + tuple(
         Row(f"**`lite`, step {st} (shipped)**" if st == shipped else f"`lite`, step {st}", f"val_lite_ds2_{st}",
-            "sobelnet") for st in steps)
+            "sobelnet") for st in _steps(root, "val_lite_ds2_")) + tuple(
+        Row(f"`lite` step 3000 + ALIKED-n16's descriptors as the teacher (`aliked-n16-sddh`, weight 0.3), step +{st}",
+            f"val_lite_sddh_{st}", "sobelnet") for st in _steps(root, "val_lite_sddh_")) + tuple(
+        Row(f"stride 16, 128 channels at 1/16 (`w16`), step {st}", f"val_lite_w16_{st}", "sobelnet")
+        for st in _steps(root, "val_lite_w16_"))
 
 
 def _rotation_snapshots(root: Path) -> tuple[Row, ...]:
@@ -384,8 +393,8 @@ TABLES: dict[str, Table] = {
                              _CHECK_COLS + (Col("viewpoint MMA@1 / @3", "mma1/mma3", split="v"),),
                              note="Validation benchmark, the shipped `lite` SobelNet in every row, 2048 keypoints, "
                                   "NMS 5. DesNet GMACs at 640x480: `fast` 1.07, last layer 1x1 0.76, `lite` (first "
-                                  "and last 3x3 layers factored) 0.61, four layers factored 0.31. Chosen: the highest "
-                                  "mean of MMA@1, MMA@3 and H@3."),
+                                  "and last 3x3 layers factored) 0.61, four layers factored 0.31, stride 16 0.68. "
+                                  "Chosen: the highest mean of MMA@1, MMA@3 and H@3."),
     "configurations": Table((
         Row("**default** (`lite`)", "val_homography", "sobelnet"),
         Row("`fast` (the 0.1-0.5 default)", "val_homography_fast", "sobelnet-fast"),

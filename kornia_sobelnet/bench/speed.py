@@ -119,6 +119,12 @@ def percentile(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values, float), q))
 
 
+def _rotated(jobs: list, r: int) -> list:
+    """The jobs in round ``r``'s order: the list rotated by ``r`` (every job takes every place in turn)."""
+    k = r % len(jobs) if jobs else 0
+    return jobs[k:] + jobs[:k]
+
+
 def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: int = 2048, threads: int = 2,
               warmup: int = 3, repeats: int = 10, batch: int = 1, device: str = "cpu", precision: str = "fp32",
               weights: str | None = None, nms_size: int = 5, skipped: dict | None = None,
@@ -133,7 +139,9 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
 
     ``schedule="interleaved"`` (default) times every (method, part, size) once per round, ``repeats`` rounds, so
     that all of them see the same machine: a ratio (to SIFT, 1280x960 to 640x480) is not moved by the machine
-    getting slower or faster between two blocks of calls. ``"blocked"`` times each one ``repeats`` times in a row
+    getting slower or faster between two blocks of calls. Each round starts one job further on (:func:`_rotated`),
+    so no job always runs right after the same other one: on a 2-core CPU the call right after OpenCV SIFT was
+    4-7 ms slower at 640x480 whichever method it was (docs/results.md, "The speed budget"). ``"blocked"`` times each one ``repeats`` times in a row
     (caches stay warm with one method's data: faster absolute times). Warm-up calls (and the peak RSS) are per
     job in both schedules. ``load`` busy processes (:func:`busy_load`) run during warm-up and timing.
     ``image_scales``: our methods' multi-scale option (the network rows then sum every scale's pass)."""
@@ -205,8 +213,8 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
                 job.fn()
             job.row.peak_mb = peak_rss_mb() if device == "cpu" else None
         if schedule == "interleaved":
-            for _ in range(repeats):
-                for job in jobs:
+            for r in range(repeats):
+                for job in _rotated(jobs, r):
                     job.times.append(time_once(job.fn, device))
         else:
             for job in jobs:

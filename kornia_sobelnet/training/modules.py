@@ -154,8 +154,9 @@ class DescriptorModule(_Stage):
         loss: circle loss ``m`` and ``gamma`` (paper: 0.1 and 1).
         val: detection settings for ``val/mma3`` (num_features, nms_size, threshold, border).
         teacher: optional frozen descriptor teacher (not in the paper): a name of
-            :data:`~kornia_sobelnet.training.teachers.TEACHERS` (``aliked-n16``, ``disk``, ``xfeat``; weights from
-            the peers' installed packages, never downloaded) or a module with ``describe(grey, xy)``.
+            :data:`~kornia_sobelnet.training.teachers.TEACHERS` (``aliked-n16``, ``aliked-n16-sddh``, ``disk``,
+            ``xfeat``; weights from the peers' installed packages, never downloaded) or a module with
+            ``describe(grey, xy)``.
         circle_weight, distill_weight: the total is ``circle_weight * circle + distill_weight * distillation``
             (:func:`~kornia_sobelnet.losses.similarity_distillation_loss`, temperature ``distill_temperature``).
     """

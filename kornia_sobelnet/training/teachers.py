@@ -1,8 +1,10 @@
 r"""Frozen teachers for the optional distillations (not in the paper): descriptor teachers for DesNet and keypoint
 teachers (:class:`KeypointTeacher`, a peer's score map) for SobelNet.
 
-``aliked-n16`` (kornia ``ALIKED``, 128-D, dense map at full resolution), ``disk`` (kornia ``DISK``, 128-D, full
-resolution) and ``xfeat`` (kornia ``XFeat``, 64-D, stride 8), with the weights of the peers' PyPI packages
+``aliked-n16`` (kornia ``ALIKED``'s backbone feature map, 128-D, dense at full resolution), ``aliked-n16-sddh``
+(ALIKED's own descriptors: its sparse deformable descriptor head run at the given positions, 128-D), ``disk``
+(kornia ``DISK``, 128-D, full resolution: DISK's descriptors are that map's samples) and ``xfeat`` (kornia
+``XFeat``, 64-D, stride 8), with the weights of the peers' PyPI packages
 (:func:`kornia_sobelnet.peers.load_peer`, ``torch.load(weights_only=True)``): no network, ever. A teacher maps a
 grey batch (B, 1, H, W) in [0, 1] to L2-normalised descriptors at given pixel positions; the distillation loss
 (:func:`kornia_sobelnet.losses.similarity_distillation_loss`) compares *similarity matrices*, so the teacher's
@@ -24,6 +26,7 @@ __all__ = ["TEACHERS", "DescriptorTeacher", "build_teacher", "KEYPOINT_TEACHERS"
 #: teacher name -> (stride of its dense map, image x of map cell 0's centre)
 TEACHERS: dict[str, tuple[int, float]] = {
     "aliked-n16": (1, 0.0),
+    "aliked-n16-sddh": (1, 0.0),  # the head samples the full-resolution map around each position itself
     "disk": (1, 0.0),
     "xfeat": (8, 3.5),  # 8x8 cells
 }
@@ -44,7 +47,7 @@ class DescriptorTeacher(nn.Module):
     def dense(self, grey: torch.Tensor) -> torch.Tensor:
         """(B, D, H / stride, W / stride) descriptor map of a grey batch in [0, 1]."""
         rgb = grey.expand(-1, 3, -1, -1)
-        if self.name == "aliked-n16":
+        if self.name.startswith("aliked"):
             return self.net.extract_dense_map(rgb)[0]
         if self.name == "disk":
             h, w = grey.shape[-2:]
@@ -56,7 +59,18 @@ class DescriptorTeacher(nn.Module):
     @torch.no_grad()
     def describe(self, grey: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
         """Unit descriptors (B, N, D) at pixel positions ``xy`` (B, N, 2)."""
+        if self.name == "aliked-n16-sddh":
+            return self._sddh(grey, xy)
         return F.normalize(sample_descriptors(self.dense(grey), xy - self.centre, self.stride), dim=-1)
+
+    def _sddh(self, grey: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
+        """ALIKED's descriptors at ``xy``: its SDDH head on its feature map, as ``ALIKED.forward`` runs it on its
+        own keypoints (normalised positions ``2 xy / (size - 1) - 1``, the head's ``align_corners`` convention)."""
+        fmap = self.dense(grey)
+        h, w = grey.shape[-2:]
+        wh = xy.new_tensor([w - 1, h - 1])
+        desc, _ = self.net.desc_head(fmap, list(2.0 * xy / wh - 1.0))  # its window is kept inside the map
+        return torch.stack(desc)
 
 
 def build_teacher(name: str) -> DescriptorTeacher:
@@ -64,7 +78,7 @@ def build_teacher(name: str) -> DescriptorTeacher:
     if name not in TEACHERS:
         raise ValueError(f"unknown teacher {name!r}; known: {', '.join(TEACHERS)}")
     stride, centre = TEACHERS[name]
-    return DescriptorTeacher(name, load_peer(name), stride, centre)
+    return DescriptorTeacher(name, load_peer(name.removesuffix("-sddh")), stride, centre)
 
 
 class KeypointTeacher(nn.Module):
