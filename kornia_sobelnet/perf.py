@@ -173,9 +173,9 @@ class ThreadPolicy:
     machine pays for very few slow calls and a machine that became idle again is noticed within a few tries.
     The policy starts with the user's count: 3 calls, then one call of each other count (a machine loaded from the
     start switches after 4 calls, an idle one pays for one slower call per image size), and it tries another count
-    at once when the chosen one stalls: its last 3 calls each took over twice its fastest recent call. A count left because it stalled is tried
-    again after ``explore_every // 8`` calls (then at doubling intervals while it stays slow), so a burst of load
-    costs a few calls on fewer threads, not ``explore_every``.
+    at once when the chosen one stalls: its last 3 calls each took over twice its fastest recent call. A count left
+    because it stalled is tried again after ``explore_every // 8`` calls (then at doubling intervals while it stays
+    slow), so a burst of load costs a few calls on fewer threads, not ``explore_every``.
     The user's ``torch.get_num_threads()`` is restored after every call. Calls from several Python threads
     at once are safe: the thread count is process-wide, so one call at a time runs under the policy and the others
     run with the count as it is, unrecorded.

@@ -178,8 +178,7 @@ def test_speed_times_every_method_from_the_same_uint8_image(monkeypatch):
 
 
 def test_interleaved_rounds_rotate_the_order(monkeypatch):
-    """Each round starts one job further on: every job takes every place, so none always runs right after the
-    same one (the call after OpenCV SIFT is the slow one on a 2-core CPU)."""
+    """Each round starts one job further on: every job takes every place in a round, first to last."""
     pytest.importorskip("cv2")
     from kornia_sobelnet.bench import speed
 

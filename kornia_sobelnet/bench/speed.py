@@ -140,11 +140,11 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
     ``schedule="interleaved"`` (default) times every (method, part, size) once per round, ``repeats`` rounds, so
     that all of them see the same machine: a ratio (to SIFT, 1280x960 to 640x480) is not moved by the machine
     getting slower or faster between two blocks of calls. Each round starts one job further on (:func:`_rotated`),
-    so no job always runs right after the same other one: on a 2-core CPU the call right after OpenCV SIFT was
-    4-7 ms slower at 640x480 whichever method it was (docs/results.md, "The speed budget"). ``"blocked"`` times each one ``repeats`` times in a row
-    (caches stay warm with one method's data: faster absolute times). Warm-up calls (and the peak RSS) are per
-    job in both schedules. ``load`` busy processes (:func:`busy_load`) run during warm-up and timing.
-    ``image_scales``: our methods' multi-scale option (the network rows then sum every scale's pass)."""
+    so every job takes every place in a round (the jobs' cyclic order stays the same). ``"blocked"`` times each
+    one ``repeats`` times in a row (caches stay warm with one method's data: faster absolute times). Warm-up calls
+    (and the peak RSS) are per job in both schedules. ``load`` busy processes (:func:`busy_load`) run during
+    warm-up and timing. ``image_scales``: our methods' multi-scale option (the network rows then sum every
+    scale's pass)."""
     from ..detector import image_levels
     from ..feature import AUTOCAST_DTYPES
     from ..ops import to_gray_tensor
