@@ -309,12 +309,13 @@ def shard_arg_type(text: str) -> tuple[int, int]:
 #: oneDNN's cache of convolution primitives, one set per input shape (default 1024 sets): over a collection of
 #: photos of many sizes it held hundreds of MB (docs/collections.md); a program's setting, made by the command
 #: line only (never by the library), where the user has not set it. 64: the default's ~15 convolutions at two
-#: image sizes with two scales each (16 made every second size rebuild its primitives: docs/results.md)
+#: image sizes with two scales each (16 made every second size rebuild its primitives: docs/results.md). A command
+#: whose parser sets ``onednn_cache=None`` leaves oneDNN's own default: ``bench speed``, which times the library as
+#: a program that sets nothing runs it (64 did not hold its sizes and methods: docs/results.md, "The speed budget")
 ONEDNN_CACHE_CAPACITY = "64"
 
 
 def main(argv: list[str] | None = None) -> int:
-    os.environ.setdefault("ONEDNN_PRIMITIVE_CACHE_CAPACITY", ONEDNN_CACHE_CAPACITY)
     parser = argparse.ArgumentParser(prog="kornia-sobelnet", description=__doc__)
     sub = parser.add_subparsers(dest="cmd", required=True)
 
@@ -422,6 +423,9 @@ def main(argv: list[str] | None = None) -> int:
         pass
 
     args = parser.parse_args(argv)  # usage errors exit 2 (argparse)
+    cap = getattr(args, "onednn_cache", ONEDNN_CACHE_CAPACITY)  # before the first convolution reads it
+    if cap is not None:
+        os.environ.setdefault("ONEDNN_PRIMITIVE_CACHE_CAPACITY", cap)
     args.command = "kornia-sobelnet " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
     try:
         rc = args.func(args)

@@ -101,15 +101,19 @@ def normalize_scores(score: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
 
 
 def _gather(score: torch.Tensor, idx: torch.Tensor, w: int, scale: torch.Tensor):
-    """``at(dy, dx)``: the values at ``idx`` (B, K) shifted by (dy, dx) (replicated at the border), divided by each
-    image's ``scale`` (B,): the normalised map's values without building it."""
+    """``at(dy, dx)`` for ``dy, dx`` in {-1, 0, 1}: the values at ``idx`` (B, K) shifted by (dy, dx) (replicated at
+    the border), divided by each image's ``scale`` (B,): the normalised map's values without building it. The 3x3
+    neighbourhoods are read in one gather (nine reads of a few thousand values each cost more in fixed overhead)."""
     h = score.shape[-2]
     flat = score.reshape(score.shape[0], -1)
-    y, x = idx // w, idx % w
-    scale = scale.view(-1, 1)
+    step = torch.arange(-1, 2, device=idx.device)
+    rows = (idx // w)[..., None].add(step).clamp_(0, h - 1).mul_(w)
+    cols = (idx % w)[..., None].add(step).clamp_(0, w - 1)
+    near = flat.gather(1, (rows[..., :, None] + cols[..., None, :]).flatten(1))
+    near = near.view(*idx.shape, 3, 3) / scale.view(-1, 1, 1, 1)
 
     def at(dy: int, dx: int) -> torch.Tensor:
-        return flat.gather(1, (y + dy).clamp(0, h - 1) * w + (x + dx).clamp(0, w - 1)) / scale
+        return near[..., dy + 1, dx + 1]
 
     return at
 
@@ -245,7 +249,8 @@ def detect_keypoints(
     if subpixel not in ("quadratic", True, False):
         raise ValueError(f"subpixel must be 'quadratic' (or True) or False, got {subpixel!r}")
     h, w = score.shape[-2:]
-    lo, hi = score.flatten(1).aminmax(dim=1)
+    flat = score.flatten(1)
+    lo, hi = flat.amin(dim=1), flat.amax(dim=1)  # aminmax(dim=1) is ~20x slower on CPU (torch 2.13)
     scale = hi.clamp_min(1e-12)  # normalize_scores' divisor
     # a flat map (no texture) has no peaks; max/min commute with the division by a positive scale
     no_contrast = (hi / scale - lo / scale) <= 1e-5

@@ -408,7 +408,7 @@ class SobelNetDesNet(LocalFeature):
         _check_config(config)
         sn = SobelNet.from_pretrained(sobelnet if sobelnet is not None else config_weights_name("sobelnet", config))
         dn = DesNet.from_pretrained(desnet if desnet is not None else _desnet_weights(config, upright))
-        return cls(pretrained=False, sobelnet=sn, desnet=dn, upright=upright, **conf).eval()
+        return cls(pretrained=False, sobelnet=sn, desnet=dn, config=config, upright=upright, **conf).eval()
 
     def compile_networks(self, **compile_kwargs: Any) -> SobelNetDesNet:
         r"""Opt-in ``torch.compile`` of the two networks' computation (the input checks stay eager).

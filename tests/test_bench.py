@@ -175,6 +175,12 @@ def test_speed_times_every_method_from_the_same_uint8_image(monkeypatch):
     assert {s for *_, s in seen} == {(60, 80, 3), (120, 160, 3)}  # each size gets its own image
     assert (120, 160, 3) in calls and (60, 80, 3) in calls
     assert {(r.method, r.part) for r in rows} >= {("sobelnet", "extract"), ("sift", "extract"), ("sobelnet", "DesNet")}
+    for size in ("80x60", "160x120"):  # both ratios are to SIFT's time at the same size, in the same run
+        ours, sift = (next(r for r in rows if r.method == m and r.part == "extract" and r.size == size)
+                      for m in ("sobelnet", "sift"))
+        assert sift.ratio_to_sift == 1.0 and sift.p90_ratio_to_sift == 1.0
+        assert ours.ratio_to_sift == pytest.approx(ours.ms_per_image / sift.ms_per_image)
+        assert ours.p90_ratio_to_sift == pytest.approx(ours.p90_ms / sift.p90_ms)
 
 
 def test_interleaved_rounds_rotate_the_order(monkeypatch):

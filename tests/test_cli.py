@@ -107,6 +107,24 @@ def test_desnet_precision_option(tmp_path):
     assert np.array_equal(out["auto"]["descriptors"], out[picked]["descriptors"])
 
 
+def test_the_primitive_cache_cap_is_set_by_commands_but_not_by_the_speed_benchmark(tmp_path, monkeypatch, capsys):
+    import os
+
+    from kornia_sobelnet.cli import ONEDNN_CACHE_CAPACITY
+
+    var = "ONEDNN_PRIMITIVE_CACHE_CAPACITY"
+    monkeypatch.setenv(var, "1")  # recorded, so that the test leaves the variable as it found it
+    monkeypatch.delenv(var)
+    assert main(["bench", "speed", "--methods", "no-such-method", "--out", str(tmp_path)]) == 2
+    assert "unknown method" in capsys.readouterr().err
+    assert var not in os.environ  # bench speed times the library as a program that sets nothing runs it
+    assert main(["match", str(tmp_path / "nope.png"), str(tmp_path / "nope2.png")]) == 2
+    assert os.environ[var] == ONEDNN_CACHE_CAPACITY
+    monkeypatch.setenv(var, "7")  # the user's setting wins
+    assert main(["match", str(tmp_path / "nope.png"), str(tmp_path / "nope2.png")]) == 2
+    assert os.environ[var] == "7"
+
+
 def test_missing_and_corrupt_files(tmp_path, capsys):
     assert main(["match", str(tmp_path / "nope.png"), str(tmp_path / "nope2.png")]) == 2
     assert "not found" in capsys.readouterr().err

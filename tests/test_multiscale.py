@@ -214,3 +214,14 @@ def test_pad_once_follows_the_detectors_border(border):
     det._detect_level(img, None)
     assert net.pads_once() is (border >= 8)  # the fast stack's reach is 8 px (7 + the upsampling's 1)
     torch.testing.assert_close(got.xy[got.mask], ref.xy[ref.mask], atol=1e-4, rtol=0)
+
+
+def test_from_pretrained_takes_the_scales_of_its_config(monkeypatch):
+    """``from_pretrained(config=...)`` builds with that config's default ``image_scales``, as the constructor does."""
+    from kornia_sobelnet import feature
+
+    monkeypatch.setitem(feature.CONFIG_IMAGE_SCALES, "fast", (1.0, 0.5))
+    assert SobelNetDesNet(pretrained=False, config="fast").conf["image_scales"] == (1.0, 0.5)
+    assert SobelNetDesNet.from_pretrained(config="fast").conf["image_scales"] == (1.0, 0.5)
+    assert SobelNetDesNet.from_pretrained(config="fast", image_scales=(1.0,)).conf["image_scales"] == (1.0,)
+    assert SobelNetDesNet.from_pretrained().conf["image_scales"] == (1.0,)  # the default config's own

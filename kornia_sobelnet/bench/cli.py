@@ -422,7 +422,8 @@ def add_bench_parser(sub) -> None:
                        help="SobelNet's relative score threshold (default: the detector's, 0.001)")
         p.add_argument("--weights", default=None, help="SobelNet/DesNet weights folder (default: packaged)")
         p.add_argument("--image-scales", type=image_scales_arg, default=None, metavar="S[,S...]",
-                       help="our methods detect and describe on the image resized by each scale (default: 1)")
+                       help="our methods detect and describe on the image resized by each scale (default: 1; "
+                            "sobelnet-ms and sobelnet-ms-budget keep their own)")
         p.add_argument("--upright", type=upright_arg, default=True, metavar="true|false",
                        help="false: our methods (sobelnet*) as their rotation variant (default: true; the "
                             "sobelnet-rot / sobelnet-paper-rot methods are that variant whatever this says)")
@@ -539,4 +540,4 @@ def add_bench_parser(sub) -> None:
     p.add_argument("--batch", type=int, default=1, help="images per SobelNet call (throughput)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
-    p.set_defaults(func=cmd_speed)
+    p.set_defaults(func=cmd_speed, onednn_cache=None)  # the library's setting: oneDNN's own primitive cache

@@ -29,6 +29,7 @@ class Row:
     split: str = "all"  # homography: v / i / all; multiview: scene name
     peer: bool = False  # measured in the peers' run (their networks do not change with our weights)
     tag: str = ""  # "{tag}" in a column's source: this row's own file of that column (its own speed run)
+    tag_method: str = ""  # the row's method in its "{tag}" files, where that run named it otherwise
 
     def src(self, name: str) -> str:
         """The source of a column: ``{peers}`` is ``_peers`` for a peer's row; ``{up}`` is the row's own source
@@ -108,7 +109,8 @@ def render(table: Table, ctx: _Ctx) -> str:
             src = r.src(c.source or r.source)
             data = ctx.load(src)
             sources.append(src)
-            cells.append(" / ".join(_value(data, r.method, c.split or r.split, k) for k in c.key.split("/")))
+            method = r.tag_method if r.tag_method and "{tag}" in (c.source or "") else r.method
+            cells.append(" / ".join(_value(data, method, c.split or r.split, k) for k in c.key.split("/")))
         if table.precision_col:
             cells.append(_precision(ctx.load(r.src(r.source)), r.method))
         lines.append("| " + " | ".join(cells) + " |")
@@ -170,19 +172,21 @@ def import_result(src: str | Path, name: str, root: str | Path) -> Path:
 #: untrained baseline is the default's architecture) and the `fast` configuration's; every other row (the `paper`
 #: configuration, the peers) comes from the peers' run of the same benchmark
 _OURS = ("sobelnet", "sobelnet-lite-bf16", "sobelnet-bf16-vs-fp32", "sobelnet-ms", "sobelnet@sift-count",
-         "sobelnet-ms@sift-count", "sobelnet-random", "sobelnet-fast", "sobelnet-rot")
+         "sobelnet-ms@sift-count", "sobelnet-random", "sobelnet-fast", "sobelnet-rot", "sobelnet-ms-budget")
 
 
-def _rows(source: str, pairs: tuple[tuple[str, str], ...], fast: bool = False) -> tuple[Row, ...]:
+def _rows(source: str, pairs: tuple[tuple[str, str], ...], fast: bool = False, budget: str = "") -> tuple[Row, ...]:
     """Rows of ``pairs`` from ``source``; ``fast``: with the `fast` configuration's row (its own run of the benchmark,
-    ``<source>_fast``) after the default's bf16 row."""
+    ``<source>_fast``) after the default's bf16 row; ``budget``: then the default's networks at
+    ``image_scales=(0.7071, 0.5)`` (``sobelnet-ms-budget``, from the results file ``budget``)."""
     rows = tuple(Row(label, source, m, peer=m not in _OURS) for label, m in pairs)
-    if not fast:
-        return rows
-    return rows[:2] + (Row("`fast` configuration (the 0.1-0.5 default)", source.replace("{peers}", "") + "{tag}",
-                           "sobelnet-fast", tag="_fast"),) + rows[2:]
+    own = source.replace("{peers}", "") + "{tag}"
+    extra = ((Row("`fast` configuration (the 0.1-0.5 default)", own, "sobelnet-fast", tag="_fast"),) if fast else ()) + (
+        (Row(_BUDGET_LABEL, budget, "sobelnet-ms-budget"),) if budget else ())
+    return rows[:2] + extra + rows[2:]
 
 
+_BUDGET_LABEL = "default, `image_scales=(0.7071, 0.5)` (two scales, no full resolution)"
 _OURS_AND_PEERS = (
     ("**default** (`lite`, shipped)", "sobelnet"),
     ("default, DesNet in bf16", "sobelnet-lite-bf16"),
@@ -236,6 +240,13 @@ _SPEED_ROWS = (("**default** (`lite`, thread policy)", "sobelnet"), ("`fast` con
                ("`paper` configuration", "sobelnet-paper"),
                ("default + a coarser scale, `image_scales=(1.0, 0.7071)`", "sobelnet-ms"),
                ("OpenCV RootSIFT", "sift"), ("OpenCV ORB", "orb"), ("XFeat", "xfeat"))
+#: The candidate ``image_scales`` of the ``lite`` default: (label, validation source and method, tag of its two speed
+#: runs, ``speed_scales_<tag>_<a|b>``, where the method is ``sobelnet`` with ``--image-scales``).
+_SCALE_SETS = (("**`(1.0,)` (default)**", "val_homography", "sobelnet", "1"),
+               ("`(0.7071, 0.5)` (`sobelnet-ms-budget`)", "val_lite_msb", "sobelnet-ms-budget", "0.7071_0.5"),
+               *((f"`({a}, {b})`", f"val_scales_{a}_{b}", "sobelnet", f"{a}_{b}")
+                 for a, b in (("0.75", "0.5"), ("0.8", "0.5"), ("0.84", "0.5"), ("0.8", "0.6"), ("0.84", "0.6"))),
+               ("`(1.0, 0.5)`", "val_lite_ms05", "sobelnet", "1_0.5"))
 _CONTROL_ROWS = (("default, torch's fixed threads", "sobelnet-fixed-threads"),
                  ("default, one thread", "sobelnet-one-thread"), ("XFeat, one thread", "xfeat-one-thread"),
                  ("XFeat under the default's thread policy", "xfeat-thread-policy"))
@@ -324,7 +335,8 @@ TABLES: dict[str, Table] = {
              "640x480 image through each method's public path, 2 threads on a 2-core CPU; \"-\": not measured "
              "(the bf16 and untrained rows have the default's networks)."),
     "validation": Table(_rows("val_homography{peers}", _OURS_AND_PEERS + (
-        ("default + a coarser scale, `image_scales=(1.0, 0.7071)`", "sobelnet-ms"),), fast=True), _HOMOGRAPHY),
+        ("default + a coarser scale, `image_scales=(1.0, 0.7071)`", "sobelnet-ms"),), fast=True, budget="val_lite_msb"),
+        _HOMOGRAPHY),
     "precision": Table((Row("**DesNet in float32** (default)", "val_homography", "sobelnet"),
                         Row("DesNet in bf16", "val_homography", "sobelnet-lite-bf16"),
                         Row("bf16 features of the first image against float32 ones of the second",
@@ -403,9 +415,9 @@ TABLES: dict[str, Table] = {
         Row("`lite` SobelNet + four factored DesNet layers (500 steps)", "val_lite_ds4_500", "sobelnet",
             tag="_lite_ds4"),
         Row("default, `image_scales=(1.0, 0.7071)`", "val_homography", "sobelnet-ms"),
-        Row("default, `image_scales=(1.0, 0.5)`", "val_lite_ms05", "sobelnet", tag="_lite_ms05"),
+        Row("default, `image_scales=(1.0, 0.5)`", "val_lite_ms05", "sobelnet", tag="_scales_1_0.5_a"),
         Row("default, `image_scales=(0.7071, 0.5)` (no full-resolution scale)", "val_lite_msb", "sobelnet-ms-budget",
-            tag="_lite_msb"),
+            tag="_scales_0.7071_0.5_a", tag_method="sobelnet"),
         Row("OpenCV RootSIFT", "val_homography_peers", "sift")),
         (Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
          Col("viewpoint MMA@3", "mma3", split="v"),
@@ -415,15 +427,28 @@ TABLES: dict[str, Table] = {
              "8-bit 640x480 image, 2 threads, idle; each speed run times OpenCV SIFT too, so x SIFT is within its "
              "run). The rows with their own speed run use `--weights` folders of the runs in docs/training.md, or "
              "`--image-scales`; the thread policy of `realtime=True` in every row."),
+    "scale_sets": Table(tuple(Row(label, source, method, tag=f"_scales_{tag}", tag_method="sobelnet")
+                              for label, source, method, tag in _SCALE_SETS),
+        (Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
+         Col("viewpoint MMA@3", "mma3", split="v"), Col("kpts", "kpts"),
+         *(Col(f"{size} x SIFT p50 / p90, run {run}",
+               f"{size}:extract:ratio_to_sift/{size}:extract:p90_ratio_to_sift", source=f"speed{{tag}}_{run}")
+           for run in ("a", "b") for size in ("640x480", "1280x960"))),
+        note="Validation benchmark (2048 keypoints, NMS 5, mutual NN, RANSAC 3 px), the shipped `lite` networks "
+             "in every row; `bench speed --methods sobelnet,sift --image-scales S` (2 threads, idle, the thread "
+             "policy, oneDNN's own primitive cache), two runs per set, each with SIFT in the same run. Chosen: the "
+             "highest mean of MMA@1, MMA@3 and H@3 among the sets whose p50 and p90 are at most 0.5x SIFT's at "
+             "both sizes in both runs."),
     "selection": Table(_snapshots, _SELECTION),
     "checks": Table((Row("NMS 3", "val_nms3", "sobelnet"), Row("**NMS 5, score_ratio 0.001 (default)**",
                                                                  "val_homography", "sobelnet"),
                      Row("NMS 9", "val_nms9", "sobelnet"), Row("NMS 15", "val_nms15", "sobelnet"),
                      Row("score_ratio 0.0001", "val_sr0.0001", "sobelnet"),
                      Row("score_ratio 0.01", "val_sr0.01", "sobelnet")), _CHECK_COLS),
-    "test": Table(_rows("test_homography{peers}", _OURS_AND_PEERS, fast=True), _HOMOGRAPHY),
+    "test": Table(_rows("test_homography{peers}", _OURS_AND_PEERS, fast=True, budget="test_homography_msb"),
+                  _HOMOGRAPHY),
     "test_paper": Table(_rows("test_paper{peers}", _OURS_AND_PEERS), _CHECK_COLS),
-    "multiview": Table(_rows("multiview{peers}", _OURS_AND_PEERS), _MULTIVIEW),
+    "multiview": Table(_rows("multiview{peers}", _OURS_AND_PEERS, budget="multiview_msb"), _MULTIVIEW),
     "rotation": Table(_rows("rot_val{peers}", _ROTATION_ROWS), _ROTATION_COLS,
                       note="Rotated: `bench make-val --families rotation` (200 pairs: 40 held-out photos, each turned "
                            "by 45-315 degrees). Upright val: the validation set above. Test: "

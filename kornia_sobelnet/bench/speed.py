@@ -34,6 +34,7 @@ class SpeedRow:
     gmacs: float | None = None
     peak_mb: float | None = None
     p90_ms: float | None = None
+    p90_ratio_to_sift: float | None = None  # p90 per image over SIFT's p90 in the same run (the budget's p90 test)
 
 
 def _reset_peak_rss() -> bool:
@@ -226,8 +227,9 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
         job.row.ms_per_image = job.row.median_ms / job.row.batch
         rows.append(job.row)
     for size in {r.size for r in rows}:
-        sift = [r.ms_per_image for r in rows if r.size == size and r.method == "sift"]
+        sift = [r for r in rows if r.size == size and r.method == "sift"]
         for r in rows:
             if sift and r.size == size:
-                r.ratio_to_sift = r.ms_per_image / sift[0]
+                r.ratio_to_sift = r.ms_per_image / sift[0].ms_per_image
+                r.p90_ratio_to_sift = (r.p90_ms / r.batch) / (sift[0].p90_ms / sift[0].batch)
     return rows
