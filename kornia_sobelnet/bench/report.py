@@ -211,13 +211,17 @@ def _shipped(root: Path) -> dict:
     return json.loads(path.read_text()) if path.is_file() else {}
 
 
+def _steps(root: Path, prefix: str) -> list[int]:
+    """The steps of the snapshot results ``docs/results/<prefix><step>.json``, in order."""
+    return sorted(int(p.stem.rsplit("_", 1)[1]) for p in (root / "docs" / "results").glob(f"{prefix}*.json"))
+
+
 def _snapshots(root: Path) -> tuple[Row, ...]:
     """The shipped run's snapshots (``docs/results/val_snap_<step>.json``) between its start and the 0.1.x file."""
-    steps = sorted(int(p.stem.rsplit("_", 1)[1]) for p in (root / "docs" / "results").glob("val_snap_*.json"))
     shipped = _shipped(root).get("desnet_fast_step")
     return (Row("warm start: the first release's `desnet_fast.pth` (2750 steps)", "val_start", "sobelnet"),
             *(Row(f"**step {n} (shipped)**" if n == shipped else f"step {n}", f"val_snap_{n}", "sobelnet")
-              for n in steps),
+              for n in _steps(root, "val_snap_")),
             Row("0.1.x `desnet_fast.pth` (trained on these photos: reference only)", "val_prev", "sobelnet"))
 
 
@@ -250,10 +254,6 @@ _SCALE_SETS = (("**`(1.0,)` (default)**", "val_homography", "sobelnet", "1"),
 _CONTROL_ROWS = (("default, torch's fixed threads", "sobelnet-fixed-threads"),
                  ("default, one thread", "sobelnet-one-thread"), ("XFeat, one thread", "xfeat-one-thread"),
                  ("XFeat under the default's thread policy", "xfeat-thread-policy"))
-
-def _steps(root: Path, prefix: str) -> list[int]:
-    """The steps of the snapshot results ``docs/results/<prefix><step>.json``, in order."""
-    return sorted(int(p.stem.rsplit("_", 1)[1]) for p in (root / "docs" / "results").glob(f"{prefix}*.json"))
 
 
 def _lite_descriptor_rows(root: Path) -> tuple[Row, ...]:
