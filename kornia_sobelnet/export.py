@@ -2,7 +2,7 @@ r"""Deployment: ONNX export of SobelNet and DesNet, and an onnxruntime extractio
 
 The two networks are exported with dynamic height and width (``torch.onnx.export(..., dynamo=True)``); the
 keypoint selection and descriptor sampling stay in torch (:func:`~kornia_sobelnet.detector.detect_keypoints`,
-:func:`~kornia_sobelnet.ops.sample_descriptors`), so the onnxruntime path returns the same keypoints and descriptors
+:func:`~kornia_sobelnet.ops.sample_descriptor_rows`), so the onnxruntime path returns the same keypoints and descriptors
 as :meth:`SobelNetDesNet.extract` (tested). Needs the ``onnx`` extra: onnx, onnxruntime, onnxscript.
 """
 
@@ -28,7 +28,7 @@ from .detector import (
 )
 from .errors import require_extra
 from .feature import SobelNetDesNet, describe_in_frames, describe_levels, single_image_features
-from .ops import ArrayLike, check_image, min_image_size, sample_descriptor_rows, sample_descriptors, to_gray_tensor
+from .ops import ArrayLike, check_image, min_image_size, sample_descriptor_rows, to_gray_tensor
 
 __all__ = ["export_onnx", "OnnxSobelNetDesNet"]
 
@@ -133,9 +133,8 @@ class OnnxSobelNetDesNet:
         return self._sample(self._run(self.desnet, image), xy)
 
     def _sample(self, dmap: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
-        """Descriptors at ``xy`` from a dense map, with the sampler :class:`SobelNetDesNet` uses for ``upright``."""
-        sampler = sample_descriptors if self.conf["upright"] else sample_descriptor_rows
-        return sampler(dmap, xy, self.stride)
+        """Descriptors at ``xy`` from a dense map, with the sampler :class:`SobelNetDesNet` uses in float32."""
+        return sample_descriptor_rows(dmap, xy, self.stride)
 
     def extract(self, image: ArrayLike) -> dict[str, torch.Tensor]:
         img = to_gray_tensor(image).float().contiguous()

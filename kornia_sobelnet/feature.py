@@ -133,6 +133,9 @@ def single_image_features(kp: Keypoints, descs: torch.Tensor, img: torch.Tensor,
     """The ``extract`` dict of a batch of one: filled slots only, plus the image size (W, H) and, when given, the
     orientations (N,) in degrees."""
     m = kp.mask[0]
+    n = int(m.sum())
+    if bool(m[:n].all()):  # the filled slots come first (best score first): slices, not a copy of the rows
+        m = slice(0, n)
     out = {
         "keypoints": kp.xy[0][m],
         "scores": kp.scores[0][m],
@@ -242,7 +245,9 @@ class DesNetDescriptor(nn.Module):
     def _describe(self, img: torch.Tensor, xy: torch.Tensor) -> torch.Tensor:
         """DesNet in ``precision`` on one (checked) level image, sampled at ``xy``."""
         amp = AUTOCAST_DTYPES[resolve_precision(self.precision, img.device)]
-        sampler = sample_descriptor_rows if self.in_frames else sample_descriptors  # five points per keypoint
+        # rows of the channels-last map (2-3x faster than grid_sample, equal to float rounding); under bf16 the
+        # upright descriptor keeps grid_sample, whose bilinear weights autocast runs in float32
+        sampler = sample_descriptor_rows if self.in_frames or amp is None else sample_descriptors
         if amp is None:  # float32 also under a caller's autocast: the precision asked for is the one that runs
             with torch.autocast(device_type=img.device.type, enabled=False):
                 return self.desnet.describe_unchecked(img, xy, sampler)

@@ -235,7 +235,8 @@ def score_distillation_loss(student_logits: torch.Tensor, teacher_logits: torch.
     r"""Teach a light SobelNet the score map of a trained one (not in the paper; the ``fast`` configuration).
 
     With :math:`t = act(x_t)`, :math:`s = act(x_s)` and the floor :math:`e = \epsilon \max t` per image (``eps`` =
-    the detector's default ``score_ratio``, below which detection discards a response), the loss is
+    1e-3, the detector's ``score_ratio`` below which detection discarded a response when the shipped SobelNets were
+    trained), the loss is
 
     .. math:: \mathrm{mean}_{t > e} |x_s - x_t| + \mathrm{mean}_{t \le e} \max(0, \log s - \log e)
 

@@ -68,6 +68,33 @@ class TestSobelNetDesNet:
             out = feat.extract(other)
             torch.testing.assert_close(out["keypoints"], ref["keypoints"], atol=1e-3, rtol=0)
 
+    def test_extract_descriptors_are_the_bilinear_samples_of_desnets_map(self, feat, graffiti):
+        """The float32 path samples the channels-last map's rows (sample_descriptor_rows): the same descriptors as
+        grid_sample (sample_descriptors) at the returned keypoints, to float rounding."""
+        from kornia_sobelnet.ops import sample_descriptors
+
+        img = graffiti[0][..., :200, :300]
+        out = feat.extract(img)
+        with torch.inference_mode():
+            ref = sample_descriptors(feat.desnet(img), out["keypoints"][None], feat.desnet.stride)[0]
+        assert out["descriptors"].shape[0] > 20
+        torch.testing.assert_close(out["descriptors"], ref, atol=2e-5, rtol=0)
+
+    def test_single_image_features_takes_the_filled_slots_wherever_they_are(self):
+        from kornia_sobelnet.detector import Keypoints
+        from kornia_sobelnet.feature import single_image_features
+
+        xy = torch.arange(8.0).view(1, 4, 2)
+        mask = torch.tensor([[True, False, True, False]])
+        kp = Keypoints(xy, torch.tensor([[0.75, 0.0, 0.5, 0.0]]), mask)
+        descs = torch.arange(12.0).view(1, 4, 3)
+        out = single_image_features(kp, descs, torch.zeros(1, 1, 20, 30))
+        assert out["keypoints"].tolist() == [[0.0, 1.0], [4.0, 5.0]] and out["scores"].tolist() == [0.75, 0.5]
+        assert out["descriptors"].tolist() == [[0.0, 1.0, 2.0], [6.0, 7.0, 8.0]]
+        prefix = single_image_features(Keypoints(xy, kp.scores, torch.tensor([[True, True, False, False]])), descs,
+                                       torch.zeros(1, 1, 20, 30))
+        assert prefix["keypoints"].tolist() == [[0.0, 1.0], [2.0, 3.0]] and prefix["descriptors"].shape == (2, 3)
+
     def test_extract_textureless_and_empty_matching(self, feat):
         out = feat.extract(np.full((80, 90), 128, np.uint8))
         assert out["keypoints"].shape == (0, 2) and out["descriptors"].shape == (0, 128)

@@ -80,3 +80,24 @@ def test_unknown_block_is_an_error(tmp_path):
     readme.write_text(readme.read_text() + "\n<!-- report:nope -->\n<!-- /report:nope -->\n")
     with pytest.raises(ValueError, match="unknown report block 'nope'"):
         update_files(root, check=True)
+
+
+def test_each_source_line_names_the_score_ratio_its_run_used():
+    """A result file of ours records its detector threshold (bench's run_meta); files written before that record
+    ran at 0.001 unless their command set --score-ratio; a file with no method of ours names none."""
+    from types import SimpleNamespace
+
+    from kornia_sobelnet import __version__
+    from kornia_sobelnet.bench.cli import run_meta
+    from kornia_sobelnet.bench.report import _score_ratio
+    from kornia_sobelnet.detector import detector_default_conf
+
+    meta = run_meta(SimpleNamespace(command="kornia-sobelnet bench homography X", score_ratio=None), ["sobelnet"])
+    assert meta["score_ratio"] == detector_default_conf["score_ratio"] and meta["version"] == __version__
+    assert run_meta(SimpleNamespace(score_ratio=0.05), ["sobelnet"])["score_ratio"] == 0.05
+    ours = {"summary": {"sobelnet": {}}}
+    assert _score_ratio({**ours, "meta": meta}) == detector_default_conf["score_ratio"]
+    assert _score_ratio({**ours, "meta": {"command": "kornia-sobelnet bench homography X --score-ratio 0.02"}}) == 0.02
+    assert _score_ratio({**ours, "meta": {"command": "kornia-sobelnet bench homography X"}}) == 0.001
+    assert _score_ratio({"rows": [{"method": "sobelnet"}], "meta": {"command": "bench speed"}}) == 0.001
+    assert _score_ratio({"summary": {"sift": {}}, "meta": {"command": "kornia-sobelnet bench homography X"}}) is None

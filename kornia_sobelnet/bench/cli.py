@@ -10,6 +10,8 @@ from pathlib import Path
 
 import torch
 
+from .. import __version__
+from ..detector import detector_default_conf
 from ..errors import require_extra
 from ..factory import image_scales_arg, upright_arg
 from .extractors import DEFAULT_METHODS, METHODS, PeerUnavailable, build_extractor
@@ -57,8 +59,9 @@ def _report_skipped(skipped: dict[str, str]) -> str:
 
 
 def run_meta(args, methods=()) -> dict:
-    """What a result file needs to be read without its log: the command, when, torch, threads, the CPU's native
-    bf16 and, for our methods, the DesNet precision that ran (``auto`` resolved)."""
+    """What a result file needs to be read without its log: the command, when, the package and torch versions,
+    threads, the CPU's native bf16 and, for our methods, the DesNet precision that ran (``auto`` resolved) and the
+    detector's ``score_ratio``."""
     from ..feature import native_cpu_bf16, resolve_precision
     from .extractors import SOBELNET_METHODS
 
@@ -71,7 +74,9 @@ def run_meta(args, methods=()) -> dict:
     return {"command": getattr(args, "command", None), "date": time.strftime("%Y-%m-%d"),
             "torch": torch.__version__, "threads": getattr(args, "threads", torch.get_num_threads()),
             "cpu": platform.processor() or platform.machine(), "cpu_native_bf16": native_cpu_bf16(),
-            "desnet_precision": precision}
+            "desnet_precision": precision, "version": __version__,
+            "score_ratio": detector_default_conf["score_ratio"] if getattr(args, "score_ratio", None) is None
+            else float(args.score_ratio)}
 
 
 def _finish(args, name: str, payload: dict, skipped: dict[str, str]) -> Path:
@@ -419,7 +424,8 @@ def add_bench_parser(sub) -> None:
         p.add_argument("--max-keypoints", type=kp_type, default=max_kp, help=kp_help)
         p.add_argument("--nms-size", type=int, default=nms, help="SobelNet NMS window")
         p.add_argument("--score-ratio", type=float, default=None,
-                       help="SobelNet's relative score threshold (default: the detector's, 0.001)")
+                       help="SobelNet's relative score threshold (default: the detector's, "
+                            f"{detector_default_conf['score_ratio']})")
         p.add_argument("--weights", default=None, help="SobelNet/DesNet weights folder (default: packaged)")
         p.add_argument("--image-scales", type=image_scales_arg, default=None, metavar="S[,S...]",
                        help="our methods detect and describe on the image resized by each scale (default: 1; "

@@ -98,6 +98,27 @@ def _precision(data: dict, method: str) -> str:
     return p or "-"
 
 
+#: The detector's ``score_ratio`` before 0.6.3, the value of every result file that does not record its own.
+SCORE_RATIO_BEFORE_0_6_3 = 0.001
+
+
+def _score_ratio(data: dict) -> float | None:
+    """The SobelNet ``score_ratio`` a result file's methods of ours ran with (None: it has none of ours): the one its
+    meta records, else its command's ``--score-ratio``, else :data:`SCORE_RATIO_BEFORE_0_6_3`."""
+    summary, rows = data.get("summary"), data.get("rows")
+    methods = list(summary) if isinstance(summary, dict) else [r.get("method", "") for r in rows or []
+                                                               if isinstance(r, dict)]
+    if not any(str(m).startswith("sobelnet") for m in methods):
+        return None
+    meta = data.get("meta", {})
+    if "score_ratio" in meta:
+        return float(meta["score_ratio"])
+    args = str(meta.get("command") or "").split()
+    if "--score-ratio" in args[:-1]:
+        return float(args[args.index("--score-ratio") + 1])
+    return SCORE_RATIO_BEFORE_0_6_3
+
+
 def render(table: Table, ctx: _Ctx) -> str:
     header = ["method"] + [c.header for c in table.cols] + (["DesNet"] if table.precision_col else [])
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -119,9 +140,13 @@ def render(table: Table, ctx: _Ctx) -> str:
         out += f"\n{table.note}\n"
     out += "\n```bash\n"
     for src in dict.fromkeys(sources):
-        meta = ctx.load(src).get("meta", {})
-        when = f"  # {meta.get('date', '?')}, torch {meta.get('torch', '?')}, {meta.get('threads', '?')} thread(s), " \
-               f"native bf16: {'yes' if meta.get('cpu_native_bf16') else 'no'} -> docs/results/{src}.json"
+        data = ctx.load(src)
+        meta = data.get("meta", {})
+        ratio = _score_ratio(data)
+        when = f"  # {meta.get('date', '?')}, " + (f"{meta['version']}, " if "version" in meta else "") + \
+               f"torch {meta.get('torch', '?')}, {meta.get('threads', '?')} thread(s), " \
+               f"native bf16: {'yes' if meta.get('cpu_native_bf16') else 'no'}" + \
+               ("" if ratio is None else f", score_ratio {ratio:g}") + f" -> docs/results/{src}.json"
         out += f"{meta.get('command') or '(command not recorded)'}\n{when}\n"
     return out + "```\n"
 
@@ -225,6 +250,8 @@ def _snapshots(root: Path) -> tuple[Row, ...]:
             Row("0.1.x `desnet_fast.pth` (trained on these photos: reference only)", "val_prev", "sobelnet"))
 
 
+#: The detector thresholds measured on validation for 0.6.3's default (docs/results.md, "The detector's threshold").
+_SCORE_RATIOS = (0.0001, 0.001, 0.002, 0.003, 0.005, 0.01, 0.02, 0.03, 0.05)
 _CHECK_COLS = (Col("%Rep@3", "rep"), Col("%Loc@1", "loc1"), Col("%M.S@5", "ms"), Col("%MMA@1 / @3", "mma1/mma3"),
                Col("H@1 / @3", "h1/h3"), Col("kpts", "kpts"))
 _MULTIVIEW = (Col("AUC@5 / @10 / @20", "auc5/auc10/auc20"), Col("%F-recall", "f_recall"),
@@ -426,7 +453,9 @@ TABLES: dict[str, Table] = {
         note="Validation benchmark (2048 keypoints, NMS 5, mutual NN, RANSAC 3 px) and `bench speed` (the same "
              "8-bit 640x480 image, 2 threads, idle; each speed run times OpenCV SIFT too, so x SIFT is within its "
              "run). The rows with their own speed run use `--weights` folders of the runs in docs/training.md, or "
-             "`--image-scales`; the thread policy of `realtime=True` in every row."),
+             "`--image-scales`; the thread policy of `realtime=True` in every row. The two `--weights` rows ran "
+             "in 0.6.1 at score_ratio 0.001 (their run folders were not kept); every other row of ours is 0.6.3's, "
+             "at 0.01 (each source line names its score_ratio)."),
     "scale_sets": Table(tuple(Row(label, source, method, tag=f"_scales_{tag}", tag_method="sobelnet")
                               for label, source, method, tag in _SCALE_SETS),
         (Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
@@ -435,16 +464,22 @@ TABLES: dict[str, Table] = {
                f"{size}:extract:ratio_to_sift/{size}:extract:p90_ratio_to_sift", source=f"speed{{tag}}_{run}")
            for run in ("a", "b") for size in ("640x480", "1280x960"))),
         note="Validation benchmark (2048 keypoints, NMS 5, mutual NN, RANSAC 3 px), the shipped `lite` networks "
-             "in every row; `bench speed --methods sobelnet,sift --image-scales S` (2 threads, idle, the thread "
-             "policy, oneDNN's own primitive cache), two runs per set, each with SIFT in the same run. Chosen: the "
+             "in every row, score_ratio 0.01; `bench speed --methods sobelnet,sift --image-scales S --repeats 90` (2 "
+             "threads, idle, the thread policy, oneDNN's own primitive cache), two runs per set (a: every set in "
+             "turn, then b), each with SIFT in the same run. Chosen: the "
              "highest mean of MMA@1, MMA@3 and H@3 among the sets whose p50 and p90 are at most 0.5x SIFT's at "
              "both sizes in both runs."),
     "selection": Table(_snapshots, _SELECTION),
-    "checks": Table((Row("NMS 3", "val_nms3", "sobelnet"), Row("**NMS 5, score_ratio 0.001 (default)**",
-                                                                 "val_homography", "sobelnet"),
-                     Row("NMS 9", "val_nms9", "sobelnet"), Row("NMS 15", "val_nms15", "sobelnet"),
-                     Row("score_ratio 0.0001", "val_sr0.0001", "sobelnet"),
-                     Row("score_ratio 0.01", "val_sr0.01", "sobelnet")), _CHECK_COLS),
+    "checks": Table((Row("NMS 3", "val_nms3", "sobelnet"), Row("NMS 5 (the default)", "val_sr0.001", "sobelnet"),
+                     Row("NMS 9", "val_nms9", "sobelnet"), Row("NMS 15", "val_nms15", "sobelnet")), _CHECK_COLS,
+                    note="score_ratio 0.001 (the default of 0.6.2, when these ran) in every row; 2048 keypoints."),
+    "score_ratio": Table((*(Row(f"**score_ratio {r:g} (default)**" if r == 0.01 else f"score_ratio {r:g}"
+                                + (" (the default before 0.6.3)" if r == 0.001 else ""), f"val_sr{r:g}", "sobelnet")
+                            for r in _SCORE_RATIOS),
+                          Row("OpenCV RootSIFT", "val_homography_peers", "sift")), _CHECK_COLS,
+                         note="Validation benchmark, the shipped networks, NMS 5, 2048 keypoints, mutual NN. "
+                              "Chosen by the rule stated before these runs: the highest mean of MMA@1, MMA@3 and "
+                              "H@3 among the ratios that keep at least 75 % of 0.001's keypoints (1152 of 1536)."),
     "test": Table(_rows("test_homography{peers}", _OURS_AND_PEERS, fast=True, budget="test_homography_msb"),
                   _HOMOGRAPHY),
     "test_paper": Table(_rows("test_paper{peers}", _OURS_AND_PEERS), _CHECK_COLS),
