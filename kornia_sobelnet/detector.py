@@ -37,7 +37,7 @@ detector_default_conf: dict[str, Any] = {
     "num_features": 2048,  # top-k slots per image (paper: 5k for HPatches / FM-Bench, 20k for ETH)
     "nms_size": 5,  # best of 3 / 5 / 9 / 15 on validation (docs/results.md; paper: 15 on HPatches, 3 on FM-Bench / ETH)
     "score_ratio": 0.01,  # zero scores below ratio * max (per image), Sec. III.A ("a certain ratio"); 0.01 since 0.6.3:
-    # best of 0.001-0.05 on validation among those keeping >= 75 % of 0.001's keypoints (docs/results.md)
+    # best of 0.0001-0.05 on validation among those keeping >= 75 % of 0.001's keypoints (docs/results.md)
     "border": 8,  # px removed on each side
     "subpixel": "quadratic",  # refinement of the integer peak: quadratic (2-D Newton step) | False
     "edge_ratio": 0.0,  # > 0: drop peaks whose score-map Hessian is edge-like (SIFT's test, r = edge_ratio); 0 = off
