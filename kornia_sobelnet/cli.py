@@ -42,7 +42,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
                         "orientations in the outputs); default: true")
     p.add_argument("--image-scales", type=image_scales_arg, default=None, metavar="S[,S...]",
                    help="detect and describe on the image resized by each scale, e.g. 1,0.7071 (wide baselines, "
-                        "slower: docs/results.md); default: 1 (the image as it is)")
+                        "slower: docs/results.md); default: the config's (0.75,0.5 for lite, the default; 1, the image as it is, "
+                        "for fast, paper and --upright false)")
 
 
 #: where ``demo`` and ``plot-log`` write by default (ignored by git)

@@ -44,7 +44,7 @@ detector_default_conf: dict[str, Any] = {
     "laf_scale": 16.0,  # LAF scale of a keypoint found at image scale 1 (at image scale s: laf_scale / s)
     "image_scales": (1.0,),  # detect on the image resized by each of these (1.0: the image as it is); the keypoints
     # of all scales compete for the num_features slots by their normalised score (image_levels / merge_levels).
-    # SobelNetDesNet's default depends on its config (feature.CONFIG_IMAGE_SCALES)
+    # SobelNetDesNet's default depends on its config and upright (feature.default_image_scales)
     "upright": True,  # False: each LAF carries its keypoint's intensity-centroid orientation (ops.centroid_orientation,
     # over the LAF's circle); True: orientation 0 (SobelNetDesNet(upright=False) also loads the rotation-trained DesNet)
 }

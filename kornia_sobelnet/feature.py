@@ -25,7 +25,8 @@ from .sobelnet import SobelNet, sobelnet_configs
 from .weights import config_weights_name, packaged_weights
 
 __all__ = ["DesNetDescriptor", "describe_levels", "describe_in_frames", "SobelNetDesNet", "default_conf",
-           "CONFIGS", "DEFAULT_CONFIG", "CONFIG_IMAGE_SCALES", "WIDE_BASELINE_SCALES", "AUTOCAST_DTYPES",
+           "CONFIGS", "DEFAULT_CONFIG", "CONFIG_IMAGE_SCALES", "ROTATION_IMAGE_SCALES", "default_image_scales",
+           "WIDE_BASELINE_SCALES", "AUTOCAST_DTYPES",
            "ROTATION_DESNET_CONFIG", "desnet_config",
            "PRECISIONS", "resolve_precision", "native_cpu_bf16", "check_conf"]
 
@@ -44,8 +45,10 @@ __all__ = ["DesNetDescriptor", "describe_levels", "describe_in_frames", "SobelNe
 #: ``threads``: ``"auto"`` picks the CPU thread count of each call by measurement (:class:`~kornia_sobelnet.perf.
 #: ThreadPolicy`: all of ``torch.get_num_threads()`` on an idle machine, fewer when other processes load it; the
 #: caller's count is restored after each call), ``None`` leaves torch's setting alone.
-default_conf: dict[str, Any] = {**detector_default_conf, "desnet_precision": "fp32", "realtime": False,
-                                "warm_malloc": False, "threads": None}
+#: ``image_scales`` is the default feature's (``lite``, upright: :func:`default_image_scales`); the detector alone
+#: (:data:`~kornia_sobelnet.detector.detector_default_conf`) keeps ``(1.0,)``.
+default_conf: dict[str, Any] = {**detector_default_conf, "image_scales": (0.75, 0.5), "desnet_precision": "fp32",
+                                "realtime": False, "warm_malloc": False, "threads": None}
 
 #: Named SobelNet + DesNet architectures: the names both ``sobelnet_configs`` and ``desnet_configs`` define.
 CONFIGS: tuple[str, ...] = tuple(c for c in sobelnet_configs if c in desnet_configs)
@@ -53,10 +56,23 @@ CONFIGS: tuple[str, ...] = tuple(c for c in sobelnet_configs if c in desnet_conf
 DEFAULT_CONFIG: str = "lite"
 
 
-#: ``image_scales`` of :class:`SobelNetDesNet` when none is given, per config: the image at its own size for both.
-#: ``(1.0, 0.7071)`` adds a coarser scale for wide baselines (zoom, strong viewpoint change), at a higher cost; the
-#: validation and speed tables of docs/results.md have it beside the default.
-CONFIG_IMAGE_SCALES: dict[str, tuple[float, ...]] = {"lite": (1.0,), "fast": (1.0,), "paper": (1.0,)}
+#: ``image_scales`` of an upright :class:`SobelNetDesNet` when none is given, per config. ``lite`` (the default)
+#: detects and describes on the image resized by 0.75 and by 0.5: the set chosen on validation within the speed
+#: budget (docs/results.md, "The default's image scales"; better than one scale at every validation image size,
+#: sharp or enlarged). ``fast`` and ``paper`` keep the image at its own size (``paper``: the paper's recipe).
+#: ``(1.0, 0.7071)`` adds a coarser scale to the full resolution for wide baselines, at a higher cost.
+CONFIG_IMAGE_SCALES: dict[str, tuple[float, ...]] = {"lite": default_conf["image_scales"], "fast": (1.0,),
+                                                     "paper": (1.0,)}
+
+#: ``image_scales`` of the rotation variant (``upright=False``) when none is given, for every config: one scale,
+#: the setting its DesNet and descriptor layout were chosen at (docs/results.md, "Rotation").
+ROTATION_IMAGE_SCALES: tuple[float, ...] = (1.0,)
+
+
+def default_image_scales(config: str = "lite", upright: bool = True) -> tuple[float, ...]:
+    """The ``image_scales`` ``SobelNetDesNet(config=config, upright=upright)`` uses when none is given:
+    :data:`CONFIG_IMAGE_SCALES` of ``config`` for upright features, :data:`ROTATION_IMAGE_SCALES` otherwise."""
+    return CONFIG_IMAGE_SCALES.get(config, (1.0,)) if upright else ROTATION_IMAGE_SCALES
 
 #: The DesNet configuration of a config's rotation variant (``upright=False``) where it is not the config's own: the
 #: ``lite`` configuration pairs its SobelNet with the rotation-trained ``fast`` DesNet (``desnet_fast_rot.pth``); no
@@ -318,7 +334,8 @@ class SobelNetDesNet(LocalFeature):
             warm-up below, for latency on a busy machine (docs/results.md, speed); off by default, since both are
             process-wide. ``image_scales``: detect and describe on the image resized by each
             scale (keypoints of all scales share the ``num_features`` slots; each LAF's scale is
-            ``laf_scale / s``); default :data:`CONFIG_IMAGE_SCALES` of ``config``, ``(1.0,)`` for one scale.
+            ``laf_scale / s``); default :func:`default_image_scales` of ``config`` and ``upright``: ``(0.75, 0.5)``
+            for the upright ``lite`` default, ``(1.0,)`` (one scale, the image as it is) for the others.
 
     Returns:
         ``forward(img)`` gives ``lafs (B, N, 2, 3)``, ``responses (B, N)`` and ``descs (B, N, D)``; slots that no
@@ -348,7 +365,7 @@ class SobelNetDesNet(LocalFeature):
     ) -> None:
         _check_config(config)
         conf = check_conf({"num_features": num_features, "nms_size": nms_size, "score_ratio": score_ratio,
-                           "upright": upright, "image_scales": CONFIG_IMAGE_SCALES.get(config, (1.0,)), **conf})
+                           "upright": upright, "image_scales": default_image_scales(config, upright), **conf})
         if sobelnet is None:
             sobelnet = SobelNet(pretrained=pretrained, config=config)
         if desnet is None:

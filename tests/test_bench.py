@@ -344,6 +344,47 @@ def test_make_val_builds_a_held_out_hpatches_set(tmp_path, capsys):
     assert (out / pairs[0].sequence / "6.png").read_bytes() == first  # seeded: the same files again
 
 
+def test_make_val_at_the_photos_own_size(tmp_path, capsys):
+    """``--longest 0`` crops the window from the photo as it is (no resampling): 1.png is the photo's central
+    window pixel for pixel; a negative size is refused with a message naming it."""
+    from kornia_sobelnet.bench.make_val import make_validation_set
+    from kornia_sobelnet.data.dataset import sample_images_root
+    from kornia_sobelnet.io import read_image
+
+    photos = sample_images_root() / "photos"
+    out = tmp_path / "native"
+    assert main(["bench", "make-val", str(photos), "--out", str(out), "--sequences", "2", "--val-fraction", "0.4",
+                 "--longest", "0", "--no-progress"]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["longest"] == 0
+    for seq in manifest["sequences"]:
+        src = read_image(photos / seq["source"])
+        sh, sw = src.shape[-2:]
+        ow, oh = seq["size"]
+        assert (ow, oh) == (round(0.6 * sw), round(0.6 * sh))
+        y0, x0 = (sh - oh) // 2, (sw - ow) // 2
+        ref = read_image(out / seq["name"] / "1.png")
+        assert (ref - src[:, y0:y0 + oh, x0:x0 + ow]).abs().max() <= 1 / 255 + 1e-6  # the photo's own pixels
+    capsys.readouterr()
+    with pytest.raises(ValueError, match="longest must be"):
+        make_validation_set(photos, tmp_path / "bad", sequences=2, val_fraction=0.4, longest=-1, progress=False)
+
+
+def test_result_files_record_each_methods_image_scales():
+    """run_meta names the image_scales each of our methods ran at: a fixed set, --image-scales, else its config's
+    default (the rotation variant's one scale; `paper` one scale; the default (0.75, 0.5))."""
+    from types import SimpleNamespace
+
+    from kornia_sobelnet.bench.cli import run_meta
+
+    meta = run_meta(SimpleNamespace(score_ratio=None, image_scales=None, upright=True),
+                    ["sobelnet", "sobelnet-one-scale", "sobelnet-ms", "sobelnet-rot", "sobelnet-paper", "sift"])
+    assert meta["image_scales"] == {"sobelnet": "0.75,0.5", "sobelnet-one-scale": "1", "sobelnet-ms": "1,0.7071",
+                                    "sobelnet-rot": "1", "sobelnet-paper": "1"}
+    given = run_meta(SimpleNamespace(score_ratio=None, image_scales=(0.8, 0.6), upright=True), ["sobelnet"])
+    assert given["image_scales"] == {"sobelnet": "0.8,0.6"}
+
+
 def test_nothing_imports_the_cli():
     """Imports flow one way: the CLI sits on top (factory -> bench -> cli)."""
     import re
@@ -387,7 +428,8 @@ def test_bench_multiscale_methods_and_image_scales_option(tmp_path, capsys):
 
     assert build_extractor("sobelnet-ms", 50, image_scales=(0.5,)).feature.conf["image_scales"] == (1.0, 0.7071)
     assert build_extractor("sobelnet", 50, image_scales=(1.0, 0.5)).feature.conf["image_scales"] == (1.0, 0.5)
-    assert build_extractor("sobelnet", 50).feature.conf["image_scales"] == (1.0,)
+    assert build_extractor("sobelnet", 50).feature.conf["image_scales"] == (0.75, 0.5)  # the package default
+    assert build_extractor("sobelnet-one-scale", 50, image_scales=(0.5,)).feature.conf["image_scales"] == (1.0,)
     assert main(["bench", "speed", "--methods", "sobelnet,sobelnet-ms", "--sizes", "160x120", "--warmup", "1",
                  "--repeats", "1", "--out", str(tmp_path)]) == 0
     rows = {(r["method"], r["part"]): r for r in json.loads((tmp_path / "speed.json").read_text())["rows"]}

@@ -74,7 +74,9 @@ class TestSobelNetDesNet:
         from kornia_sobelnet.ops import sample_descriptors
 
         img = graffiti[0][..., :200, :300]
-        out = feat.extract(img)
+        one = SobelNetDesNet(pretrained=False, sobelnet=feat.sobelnet, desnet=feat.desnet, num_features=256,
+                             image_scales=(1.0,)).eval()  # one scale: DesNet's map of the image itself
+        out = one.extract(img)
         with torch.inference_mode():
             ref = sample_descriptors(feat.desnet(img), out["keypoints"][None], feat.desnet.stride)[0]
         assert out["descriptors"].shape[0] > 20

@@ -216,6 +216,22 @@ def test_pad_once_follows_the_detectors_border(border):
     torch.testing.assert_close(got.xy[got.mask], ref.xy[ref.mask], atol=1e-4, rtol=0)
 
 
+def test_the_default_is_two_scales_and_the_rotation_variant_one():
+    """The upright default detects and describes at (0.75, 0.5) of the image (chosen on validation); the rotation
+    variant keeps one scale unless asked; an explicit ``image_scales`` wins over both."""
+    from kornia_sobelnet.feature import ROTATION_IMAGE_SCALES, default_image_scales
+
+    assert default_image_scales() == (0.75, 0.5) == SobelNetDesNet(pretrained=False).conf["image_scales"]
+    assert SobelNetDesNet(pretrained=False).detector.multiscale
+    rot = SobelNetDesNet(pretrained=False, upright=False)
+    assert rot.conf["image_scales"] == ROTATION_IMAGE_SCALES == (1.0,) and not rot.detector.multiscale
+    assert SobelNetDesNet(pretrained=False, upright=False, image_scales=(0.75, 0.5)).conf["image_scales"] == (0.75, 0.5)
+    assert SobelNetDesNet(pretrained=False, image_scales=(1.0,)).conf["image_scales"] == (1.0,)
+    out = SobelNetDesNet(pretrained=False, num_features=128).eval().extract(_textured(96, 128)[0])
+    xy = out["keypoints"]  # keypoints of both levels, in the image's own pixels
+    assert xy.shape[0] > 0 and float(xy[:, 0].max()) > 64 and float(xy[:, 1].max()) > 48
+
+
 def test_from_pretrained_takes_the_scales_of_its_config(monkeypatch):
     """``from_pretrained(config=...)`` builds with that config's default ``image_scales``, as the constructor does."""
     from kornia_sobelnet import feature
@@ -224,4 +240,4 @@ def test_from_pretrained_takes_the_scales_of_its_config(monkeypatch):
     assert SobelNetDesNet(pretrained=False, config="fast").conf["image_scales"] == (1.0, 0.5)
     assert SobelNetDesNet.from_pretrained(config="fast").conf["image_scales"] == (1.0, 0.5)
     assert SobelNetDesNet.from_pretrained(config="fast", image_scales=(1.0,)).conf["image_scales"] == (1.0,)
-    assert SobelNetDesNet.from_pretrained().conf["image_scales"] == (1.0,)  # the default config's own
+    assert SobelNetDesNet.from_pretrained().conf["image_scales"] == feature.CONFIG_IMAGE_SCALES[feature.DEFAULT_CONFIG]

@@ -101,3 +101,16 @@ def test_each_source_line_names_the_score_ratio_its_run_used():
     assert _score_ratio({**ours, "meta": {"command": "kornia-sobelnet bench homography X"}}) == 0.001
     assert _score_ratio({"rows": [{"method": "sobelnet"}], "meta": {"command": "bench speed"}}) == 0.001
     assert _score_ratio({"summary": {"sift": {}}, "meta": {"command": "kornia-sobelnet bench homography X"}}) is None
+
+
+def test_each_source_line_names_the_defaults_image_scales():
+    """A source line says at which image_scales its file's ``sobelnet`` (the default of its version) ran: the meta's
+    record, else the command's --image-scales, else one scale (files before 0.6.4); none without that method."""
+    from kornia_sobelnet.bench.report import _default_scales
+
+    ours = {"summary": {"sobelnet": {}}}
+    assert _default_scales({**ours, "meta": {"image_scales": {"sobelnet": "0.75,0.5"}}}) == "0.75,0.5"
+    assert _default_scales({**ours, "meta": {"command": "bench homography X --image-scales 0.8,0.6"}}) == "0.8,0.6"
+    assert _default_scales({**ours, "meta": {"command": "bench homography X"}}) == "1"
+    assert _default_scales({"rows": [{"method": "sobelnet"}], "meta": {}}) == "1"
+    assert _default_scales({"summary": {"sobelnet-paper": {}, "sift": {}}, "meta": {}}) is None

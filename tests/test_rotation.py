@@ -182,7 +182,8 @@ def test_extract_upright_false_writes_orientations(tmp_path, capsys):
     from kornia_sobelnet.factory import sample_pair
 
     p0, _, _ = sample_pair()
-    assert main(["extract", str(p0), "--out", str(tmp_path / "u"), "--max-keypoints", "100"]) == 0
+    assert main(["extract", str(p0), "--out", str(tmp_path / "u"), "--max-keypoints", "100",
+                 "--image-scales", "1"]) == 0  # the rotation variant's one scale (the upright default has two)
     assert main(["extract", str(p0), "--out", str(tmp_path / "r"), "--max-keypoints", "100", "--upright", "false"]) == 0
     assert "rotation-trained DesNet" in capsys.readouterr().out.splitlines()[-2]
     up, rot = np.load(tmp_path / "u" / "graffiti_1.npz"), np.load(tmp_path / "r" / "graffiti_1.npz")

@@ -58,10 +58,25 @@ def _report_skipped(skipped: dict[str, str]) -> str:
     return "\n".join(f"skipped {k}: {v}" for k, v in skipped.items())
 
 
+def method_image_scales(method: str, args=None) -> tuple[float, ...]:
+    """The ``image_scales`` one of our bench methods extracts at: its own fixed set, else ``--image-scales``, else
+    the package default of its config and ``upright`` (:func:`~kornia_sobelnet.feature.default_image_scales`)."""
+    from ..feature import DEFAULT_CONFIG, default_image_scales
+    from .extractors import SOBELNET_METHODS
+
+    spec = SOBELNET_METHODS.get(method, (None, "fp32"))
+    if len(spec) > 4 and spec[4] is not None:
+        return tuple(spec[4])
+    if getattr(args, "image_scales", None) is not None:
+        return tuple(args.image_scales)
+    upright = spec[5] if len(spec) > 5 and spec[5] is not None else getattr(args, "upright", True)
+    return default_image_scales(spec[0] or DEFAULT_CONFIG, upright)
+
+
 def run_meta(args, methods=()) -> dict:
     """What a result file needs to be read without its log: the command, when, the package and torch versions,
-    threads, the CPU's native bf16 and, for our methods, the DesNet precision that ran (``auto`` resolved) and the
-    detector's ``score_ratio``."""
+    threads, the CPU's native bf16 and, for our methods, the DesNet precision that ran (``auto`` resolved), the
+    ``image_scales`` each extracted at (``"0.75,0.5"``) and the detector's ``score_ratio``."""
     from ..feature import native_cpu_bf16, resolve_precision
     from .extractors import SOBELNET_METHODS
 
@@ -71,10 +86,11 @@ def run_meta(args, methods=()) -> dict:
                  for m in methods if m.startswith("sobelnet")}
     if "sobelnet-bf16-vs-fp32" in precision and amp == "fp32":  # a pair's first image in bf16, its second in fp32
         precision["sobelnet-bf16-vs-fp32"] = "bf16 / fp32"
+    scales = {m: ",".join(f"{v:g}" for v in method_image_scales(m, args)) for m in methods if m.startswith("sobelnet")}
     return {"command": getattr(args, "command", None), "date": time.strftime("%Y-%m-%d"),
             "torch": torch.__version__, "threads": getattr(args, "threads", torch.get_num_threads()),
             "cpu": platform.processor() or platform.machine(), "cpu_native_bf16": native_cpu_bf16(),
-            "desnet_precision": precision, "version": __version__,
+            "desnet_precision": precision, "image_scales": scales, "version": __version__,
             "score_ratio": detector_default_conf["score_ratio"] if getattr(args, "score_ratio", None) is None
             else float(args.score_ratio)}
 
@@ -428,8 +444,9 @@ def add_bench_parser(sub) -> None:
                             f"{detector_default_conf['score_ratio']})")
         p.add_argument("--weights", default=None, help="SobelNet/DesNet weights folder (default: packaged)")
         p.add_argument("--image-scales", type=image_scales_arg, default=None, metavar="S[,S...]",
-                       help="our methods detect and describe on the image resized by each scale (default: 1; "
-                            "sobelnet-ms and sobelnet-ms-budget keep their own)")
+                       help="our methods detect and describe on the image resized by each scale (default: each "
+                            "config's own, 0.75,0.5 for the default; sobelnet-ms, sobelnet-ms-budget and "
+                            "sobelnet-one-scale keep their own)")
         p.add_argument("--upright", type=upright_arg, default=True, metavar="true|false",
                        help="false: our methods (sobelnet*) as their rotation variant (default: true; the "
                             "sobelnet-rot / sobelnet-paper-rot methods are that variant whatever this says)")
@@ -484,7 +501,7 @@ def add_bench_parser(sub) -> None:
     p.add_argument("--val-fraction", type=float, default=0.05, help="as the training's data.val_fraction")
     p.add_argument("--seed", type=int, default=0, help="seeds the drawn changes (the split has no seed)")
     p.add_argument("--exclude-dirs", default="", help="comma-separated top-level folders of ROOT never used")
-    p.add_argument("--longest", type=int, default=800, help="photos resized to this longest side")
+    p.add_argument("--longest", type=int, default=800, help="photos resized to this longest side (0: their own size, no resampling)")
     p.add_argument("--families", default="viewpoint,illumination",
                    help="viewpoint,illumination (alternate photos) or rotation (full circle, every photo)")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")

@@ -262,6 +262,7 @@ SOBELNET_METHODS: dict[str, tuple] = {
     "sobelnet-fixed-threads": (None, "fp32", None, None),  # the default without its thread policy (speed bench)
     "sobelnet-ms": (None, "fp32", None, "auto", (1.0, 0.7071)),  # + a coarser scale: wide baselines (docs/results.md)
     "sobelnet-ms-budget": (None, "fp32", None, "auto", (0.7071, 0.5)),  # a multi-scale set at the default's time
+    "sobelnet-one-scale": (None, "fp32", None, "auto", (1.0,)),  # the default at one scale (the default to 0.6.3)
     "sobelnet-rot": (None, "fp32", None, "auto", None, False),  # the rotation variant (upright=False)
     "sobelnet-paper-rot": ("paper", "fp32", None, "auto", None, False),
     "sobelnet-upright": (None, "fp32", None, "auto", None, True),  # the default whatever --upright says

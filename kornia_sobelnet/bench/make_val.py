@@ -139,8 +139,11 @@ def illumination_change(rgb: torch.Tensor, difficulty: float, g: torch.Generator
 
 
 def _source(path: Path, longest: int) -> torch.Tensor:
+    """The photo as float RGB, resized so that its longest side is ``longest`` (``0``: as it is, no resampling)."""
     rgb = read_image(path)
     h, w = rgb.shape[-2:]
+    if longest == 0:
+        return rgb.clamp(0, 1)
     f = longest / max(h, w)
     size = (max(1, round(h * f)), max(1, round(w * f)))
     return F.interpolate(rgb[None], size=size, mode="bilinear", align_corners=False, antialias=f < 1)[0].clamp(0, 1)
@@ -159,7 +162,8 @@ def make_validation_set(root: str | Path, out: str | Path, sequences: int = 40, 
         val_fraction: the held-out share of ``root`` (the training config's ``data.val_fraction``).
         seed: seeds the drawn homographies and illumination changes (not the split).
         exclude_dirs: top-level folders of ``root`` never used (e.g. ones that earlier weights trained on).
-        longest: the photo is resized so that its longest side is this many pixels.
+        longest: the photo is resized so that its longest side is this many pixels; ``0`` keeps every photo at
+            its own resolution (no resampling: the default 800 enlarges photos of at most 640 px, which blurs them).
         window: the reference image is the central ``window`` share of the resized photo (each side).
         min_side: held-out photos whose shorter side (before resizing) is smaller are skipped.
         families: ``("viewpoint", "illumination")`` (default): viewpoint and illumination sequences on alternate
@@ -172,6 +176,8 @@ def make_validation_set(root: str | Path, out: str | Path, sequences: int = 40, 
     families = tuple(families)
     if families not in (("viewpoint", "illumination"), ("rotation",)):
         raise ValueError(f"families must be viewpoint,illumination or rotation, got {','.join(families)}")
+    if longest < 0:
+        raise ValueError(f"longest must be a positive number of pixels or 0 (the photos' own size), got {longest}")
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise FileExistsError(f"{out} exists and is not empty: pass --overwrite to replace it")
     _, held = split_files(list_images(root), root, val_fraction)

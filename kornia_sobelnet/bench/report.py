@@ -119,6 +119,25 @@ def _score_ratio(data: dict) -> float | None:
     return SCORE_RATIO_BEFORE_0_6_3
 
 
+def _default_scales(data: dict) -> str | None:
+    """The ``image_scales`` of a result file's ``sobelnet`` method (the package default when it ran; None: the file
+    has no such method), as ``"0.75,0.5"``: the one its meta records, else its command's ``--image-scales``, else
+    ``"1"`` (every default before 0.6.4 extracted at one scale)."""
+    summary, rows = data.get("summary"), data.get("rows")
+    methods = list(summary) if isinstance(summary, dict) else [r.get("method", "") for r in rows or []
+                                                               if isinstance(r, dict)]
+    if "sobelnet" not in methods:
+        return None
+    meta = data.get("meta", {})
+    recorded = meta.get("image_scales")
+    if isinstance(recorded, dict) and "sobelnet" in recorded:
+        return str(recorded["sobelnet"])
+    args = str(meta.get("command") or "").split()
+    if "--image-scales" in args[:-1]:
+        return args[args.index("--image-scales") + 1]
+    return "1"
+
+
 def render(table: Table, ctx: _Ctx) -> str:
     header = ["method"] + [c.header for c in table.cols] + (["DesNet"] if table.precision_col else [])
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -142,11 +161,12 @@ def render(table: Table, ctx: _Ctx) -> str:
     for src in dict.fromkeys(sources):
         data = ctx.load(src)
         meta = data.get("meta", {})
-        ratio = _score_ratio(data)
+        ratio, scales = _score_ratio(data), _default_scales(data)
         when = f"  # {meta.get('date', '?')}, " + (f"{meta['version']}, " if "version" in meta else "") + \
                f"torch {meta.get('torch', '?')}, {meta.get('threads', '?')} thread(s), " \
                f"native bf16: {'yes' if meta.get('cpu_native_bf16') else 'no'}" + \
-               ("" if ratio is None else f", score_ratio {ratio:g}") + f" -> docs/results/{src}.json"
+               ("" if ratio is None else f", score_ratio {ratio:g}") + \
+               ("" if scales is None else f", sobelnet at image_scales {scales}") + f" -> docs/results/{src}.json"
         out += f"{meta.get('command') or '(command not recorded)'}\n{when}\n"
     return out + "```\n"
 
@@ -197,7 +217,8 @@ def import_result(src: str | Path, name: str, root: str | Path) -> Path:
 #: untrained baseline is the default's architecture) and the `fast` configuration's; every other row (the `paper`
 #: configuration, the peers) comes from the peers' run of the same benchmark
 _OURS = ("sobelnet", "sobelnet-lite-bf16", "sobelnet-bf16-vs-fp32", "sobelnet-ms", "sobelnet@sift-count",
-         "sobelnet-ms@sift-count", "sobelnet-random", "sobelnet-fast", "sobelnet-rot", "sobelnet-ms-budget")
+         "sobelnet-ms@sift-count", "sobelnet-random", "sobelnet-fast", "sobelnet-rot", "sobelnet-ms-budget",
+         "sobelnet-one-scale", "sobelnet-one-scale@sift-count")
 
 
 def _rows(source: str, pairs: tuple[tuple[str, str], ...], fast: bool = False, budget: str = "") -> tuple[Row, ...]:
@@ -211,10 +232,13 @@ def _rows(source: str, pairs: tuple[tuple[str, str], ...], fast: bool = False, b
     return rows[:2] + extra + rows[2:]
 
 
-_BUDGET_LABEL = "default, `image_scales=(0.7071, 0.5)` (two scales, no full resolution)"
+_BUDGET_LABEL = "`lite`, `image_scales=(0.7071, 0.5)`"
+_ONE_SCALE_LABEL = "`lite`, `image_scales=(1.0,)` (one scale: the default to 0.6.3)"
+_COARSER_LABEL = "`lite`, `image_scales=(1.0, 0.7071)` (full resolution + a coarser scale)"
 _OURS_AND_PEERS = (
-    ("**default** (`lite`, shipped)", "sobelnet"),
+    ("**default** (`lite`, `image_scales=(0.75, 0.5)`)", "sobelnet"),
     ("default, DesNet in bf16", "sobelnet-lite-bf16"),
+    (_ONE_SCALE_LABEL, "sobelnet-one-scale"),
     ("`paper` configuration", "sobelnet-paper"),
     ("untrained (both networks random, seed 0)", "sobelnet-random"),
     ("OpenCV RootSIFT", "sift"),
@@ -269,15 +293,18 @@ _SPEED = (*_speed_cols(),
           Col("1280x960 p50 / p90 ms", "1280x960:extract:ms_per_image/1280x960:extract:p90_ms"))
 _SPEED_ROWS = (("**default** (`lite`, thread policy)", "sobelnet"), ("`fast` configuration", "sobelnet-fast"),
                ("`paper` configuration", "sobelnet-paper"),
-               ("default + a coarser scale, `image_scales=(1.0, 0.7071)`", "sobelnet-ms"),
+               (_ONE_SCALE_LABEL, "sobelnet-one-scale"), (_COARSER_LABEL, "sobelnet-ms"),
                ("OpenCV RootSIFT", "sift"), ("OpenCV ORB", "orb"), ("XFeat", "xfeat"))
 #: The candidate ``image_scales`` of the ``lite`` default: (label, validation source and method, tag of its two speed
 #: runs, ``speed_scales_<tag>_<a|b>``, where the method is ``sobelnet`` with ``--image-scales``).
-_SCALE_SETS = (("**`(1.0,)` (default)**", "val_homography", "sobelnet", "1"),
+_SCALE_SETS = (("`(1.0,)` (the default to 0.6.3)", "val_homography", "sobelnet-one-scale", "1"),
                ("`(0.7071, 0.5)` (`sobelnet-ms-budget`)", "val_lite_msb", "sobelnet-ms-budget", "0.7071_0.5"),
+               ("**`(0.75, 0.5)` (default)**", "val_scales_0.75_0.5", "sobelnet", "0.75_0.5"),
                *((f"`({a}, {b})`", f"val_scales_{a}_{b}", "sobelnet", f"{a}_{b}")
-                 for a, b in (("0.75", "0.5"), ("0.8", "0.5"), ("0.84", "0.5"), ("0.8", "0.6"), ("0.84", "0.6"))),
+                 for a, b in (("0.8", "0.5"), ("0.84", "0.5"), ("0.8", "0.6"), ("0.84", "0.6"))),
                ("`(1.0, 0.5)`", "val_lite_ms05", "sobelnet", "1_0.5"))
+#: the scale sets measured at three validation image sizes (the ``scale_sizes`` table)
+_SIZE_CHECKED = ("1", "0.7071_0.5", "0.75_0.5", "1_0.5")
 _CONTROL_ROWS = (("default, torch's fixed threads", "sobelnet-fixed-threads"),
                  ("default, one thread", "sobelnet-one-thread"), ("XFeat, one thread", "xfeat-one-thread"),
                  ("XFeat under the default's thread policy", "xfeat-thread-policy"))
@@ -319,7 +346,7 @@ def _rotation_snapshots(root: Path) -> tuple[Row, ...]:
 #: the rotation trade-off: every row from the same run of each benchmark (rotation validation family, upright
 #: validation, test, speed)
 _ROTATION_ROWS = (
-    ("default (`lite`, upright)", "sobelnet"),
+    ("default (`lite`, upright, `image_scales=(0.75, 0.5)`)", "sobelnet"),
     ("**rotation variant** (`lite` SobelNet, `fast` rotation DesNet, `upright=False`)", "sobelnet-rot"),
     ("`paper` (upright)", "sobelnet-paper"),
     ("`paper`, `upright=False` (the paper's [-90, 90] recipe)", "sobelnet-paper-rot"),
@@ -351,7 +378,7 @@ _TRAIN_STEP_ROWS = tuple(Row(f"{stage}, `{arch}`" + (", 0.4.0's loss and samplin
 
 TABLES: dict[str, Table] = {
     "readme": Table(
-        _rows("val_homography{peers}", _OURS_AND_PEERS[:7], fast=True),
+        _rows("val_homography{peers}", _OURS_AND_PEERS[:8], fast=True),
         (Col("validation %MMA@1 / @3 / H@3", "mma1/mma3/h3"),
          Col("test %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="test_homography{peers}{tag}"),
          Col("test %Rep@3", "rep", source="test_homography{peers}{tag}"),
@@ -361,8 +388,8 @@ TABLES: dict[str, Table] = {
              "(22 real pairs). 2048 keypoints, NMS 5 (ours), mutual-NN matching, RANSAC 3 px. Speed: the same 8-bit "
              "640x480 image through each method's public path, 2 threads on a 2-core CPU; \"-\": not measured "
              "(the bf16 and untrained rows have the default's networks)."),
-    "validation": Table(_rows("val_homography{peers}", _OURS_AND_PEERS + (
-        ("default + a coarser scale, `image_scales=(1.0, 0.7071)`", "sobelnet-ms"),), fast=True, budget="val_lite_msb"),
+    "validation": Table(_rows("val_homography{peers}", _OURS_AND_PEERS + ((_COARSER_LABEL, "sobelnet-ms"),),
+                              fast=True, budget="val_lite_msb"),
         _HOMOGRAPHY),
     "precision": Table((Row("**DesNet in float32** (default)", "val_homography", "sobelnet"),
                         Row("DesNet in bf16", "val_homography", "sobelnet-lite-bf16"),
@@ -381,8 +408,10 @@ TABLES: dict[str, Table] = {
                              "configs, median of 20 steps outside a Trainer. The 0.4.0 rows: the same command with "
                              "0.4.0's `losses.py` and `data/sampling.py` in place."),
     "equal_count": Table(tuple(Row(label, "val_equal_count", m) for label, m in (
-        ("**default**, 2048 keypoints", "sobelnet"),
+        ("**default** (`image_scales=(0.75, 0.5)`), 2048 keypoints", "sobelnet"),
         ("default at RootSIFT's count on each image", "sobelnet@sift-count"),
+        ("`image_scales=(1.0,)` (the default to 0.6.3), 2048 keypoints", "sobelnet-one-scale"),
+        ("`image_scales=(1.0,)` at RootSIFT's count on each image", "sobelnet-one-scale@sift-count"),
         ("`image_scales=(1.0, 0.7071)`, 2048 keypoints", "sobelnet-ms"),
         ("`image_scales=(1.0, 0.7071)` at RootSIFT's count on each image", "sobelnet-ms@sift-count"),
         ("OpenCV RootSIFT", "sift"))),
@@ -435,15 +464,16 @@ TABLES: dict[str, Table] = {
                                   "and last 3x3 layers factored) 0.61, four layers factored 0.31, stride 16 0.68. "
                                   "Chosen: the highest mean of MMA@1, MMA@3 and H@3."),
     "configurations": Table((
-        Row("**default** (`lite`)", "val_homography", "sobelnet"),
+        Row("**default** (`lite`, `image_scales=(0.75, 0.5)`)", "val_homography", "sobelnet"),
+        Row(_ONE_SCALE_LABEL, "val_homography", "sobelnet-one-scale"),
         Row("`fast` (the 0.1-0.5 default)", "val_homography_fast", "sobelnet-fast"),
         Row("`paper` (Fig. 1, Fig. 2)", "val_homography_peers", "sobelnet-paper"),
         Row("`lite` SobelNet + `fast` DesNet", "val_lite_s2d2_tfast_900", "sobelnet", tag="_lite_fast_desnet"),
         Row("`lite` SobelNet + four factored DesNet layers (500 steps)", "val_lite_ds4_500", "sobelnet",
             tag="_lite_ds4"),
-        Row("default, `image_scales=(1.0, 0.7071)`", "val_homography", "sobelnet-ms"),
-        Row("default, `image_scales=(1.0, 0.5)`", "val_lite_ms05", "sobelnet", tag="_scales_1_0.5_a"),
-        Row("default, `image_scales=(0.7071, 0.5)` (no full-resolution scale)", "val_lite_msb", "sobelnet-ms-budget",
+        Row(_COARSER_LABEL, "val_homography", "sobelnet-ms"),
+        Row("`lite`, `image_scales=(1.0, 0.5)`", "val_lite_ms05", "sobelnet", tag="_scales_1_0.5_a"),
+        Row(_BUDGET_LABEL, "val_lite_msb", "sobelnet-ms-budget",
             tag="_scales_0.7071_0.5_a", tag_method="sobelnet"),
         Row("OpenCV RootSIFT", "val_homography_peers", "sift")),
         (Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
@@ -454,8 +484,8 @@ TABLES: dict[str, Table] = {
              "8-bit 640x480 image, 2 threads, idle; each speed run times OpenCV SIFT too, so x SIFT is within its "
              "run). The rows with their own speed run use `--weights` folders of the runs in docs/training.md, or "
              "`--image-scales`; the thread policy of `realtime=True` in every row. The two `--weights` rows ran "
-             "in 0.6.1 at score_ratio 0.001 (their run folders were not kept); every other row of ours is 0.6.3's, "
-             "at 0.01 (each source line names its score_ratio)."),
+             "in 0.6.1 at one scale and score_ratio 0.001 (their run folders were not kept); every other row of ours "
+             "ran at 0.01 (each source line names its score_ratio and the default's image_scales)."),
     "scale_sets": Table(tuple(Row(label, source, method, tag=f"_scales_{tag}", tag_method="sobelnet")
                               for label, source, method, tag in _SCALE_SETS),
         (Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
@@ -469,6 +499,20 @@ TABLES: dict[str, Table] = {
              "turn, then b), each with SIFT in the same run. Chosen: the "
              "highest mean of MMA@1, MMA@3 and H@3 among the sets whose p50 and p90 are at most 0.5x SIFT's at "
              "both sizes in both runs."),
+    "scale_sizes": Table(tuple(Row(label, source, method, tag=f"scales_{tag}", tag_method="sobelnet")
+                               for label, source, method, tag in _SCALE_SETS if tag in _SIZE_CHECKED) + tuple(
+        Row(label, "val_homography_peers", m, tag="peers", tag_method=m) for label, m in (
+            ("`paper` configuration (one scale)", "sobelnet-paper"), ("OpenCV RootSIFT", "sift"), ("XFeat", "xfeat"))),
+        tuple(Col(f"{what} %Loc@1, %MMA@1 / @3, H@3", "loc1/mma1/mma3/h3", source=src) for what, src in (
+            ("240 px, downscaled", "val_400_{tag}"), ("216-384 px, each photo's own pixels", "val_native_{tag}"),
+            ("480 px, enlarged (the validation set)", None))) + (
+            Col("kpts at 240 px", "kpts", source="val_400_{tag}"), Col("at own size", "kpts", source="val_native_{tag}"),
+            Col("at 480 px", "kpts")),
+        note="The same 40 held-out photos and drawn changes (`bench make-val ... --longest L`, seed 0): L = 400 "
+             "(the reference window 240 px on its longest side, the photo downscaled with antialiasing), L = 0 "
+             "(each photo at its own size, no resampling: 216-384 px windows) and the default L = 800 (every "
+             "photo enlarged 1.25-1.67x: 480 px windows, softer than any photo). 2048 keypoints, NMS 5 (ours), "
+             "mutual NN, RANSAC 3 px, score_ratio 0.01; the three sets that hold the speed budget and `(1.0, 0.5)`."),
     "selection": Table(_snapshots, _SELECTION),
     "checks": Table((Row("NMS 3", "val_nms3", "sobelnet"), Row("NMS 5 (the default)", "val_sr0.001", "sobelnet"),
                      Row("NMS 9", "val_nms9", "sobelnet"), Row("NMS 15", "val_nms15", "sobelnet")), _CHECK_COLS,
@@ -480,6 +524,20 @@ TABLES: dict[str, Table] = {
                          note="Validation benchmark, the shipped networks, NMS 5, 2048 keypoints, mutual NN. "
                               "Chosen by the rule stated before these runs: the highest mean of MMA@1, MMA@3 and "
                               "H@3 among the ratios that keep at least 75 % of 0.001's keypoints (1152 of 1536)."),
+    "score_ratio_scales": Table((*(Row(f"score_ratio {r:g}", f"val_ms_sr{r:g}", "sobelnet") for r in (0.001, 0.005)),
+                                 Row("**score_ratio 0.01 (default)**", "val_homography", "sobelnet"),
+                                 Row("score_ratio 0.02", "val_ms_sr0.02", "sobelnet"),
+                                 Row("OpenCV RootSIFT", "val_homography_peers", "sift")), _CHECK_COLS,
+                                note="Validation benchmark, the shipped networks at the default `image_scales=(0.75, "
+                                     "0.5)`, NMS 5, 2048 keypoints, mutual NN. The same rule as above: at least 75 % "
+                                     "of 0.001's keypoints (1074 of 1432)."),
+    "rotation_scales": Table((Row("**rotation variant, `image_scales=(1.0,)` (its default)**", "rot_val", "sobelnet-rot"),
+                              Row("rotation variant, `image_scales=(0.75, 0.5)`", "rot_val_scales_0.75_0.5",
+                                  "sobelnet-rot")),
+                             (Col("rotated %Rep@3", "rep"), Col("rotated %Ori@15", "ori15"),
+                              Col("rotated %MMA@1 / @3 / H@3", "mma1/mma3/h3"), Col("rotated kpts", "kpts")),
+                             note="The rotation family of the validation benchmark (40 held-out photos turned by "
+                                  "45-315 degrees), 2048 keypoints, NMS 5, mutual NN, RANSAC 3 px."),
     "test": Table(_rows("test_homography{peers}", _OURS_AND_PEERS, fast=True, budget="test_homography_msb"),
                   _HOMOGRAPHY),
     "test_paper": Table(_rows("test_paper{peers}", _OURS_AND_PEERS), _CHECK_COLS),
