@@ -407,7 +407,7 @@ def test_memory_cli_measures_a_fresh_process(tmp_path, capsys):
     assert [r["tile_pixels"] for r in rows] == ["default", "whole"]
     for r in rows:
         assert r["keypoints"] == 100 and r["peak_mb"] >= r["before_mb"] > 50  # torch alone is more than 50 MB
-    assert "| 320x240 | fast | default | 100 |" in text
+    assert "| 320x240 | lite | default | 100 |" in text  # the default feature, at its two scales
 
 
 @pytest.mark.slow
@@ -416,7 +416,7 @@ def test_a_100_megapixel_image_stays_under_3_gb():
     needed 5.2 GB): above stream_pixels every SobelNet level, the detection and DesNet run in row strips."""
     from kornia_sobelnet.bench.memory import measure_in_child
 
-    row = measure_in_child(10000, 10000, "fast", 2048, 2)
+    row = measure_in_child(10000, 10000, "lite", 2048, 2)  # the default feature, both of its scales
     assert row.keypoints == 2048
     assert row.peak_mb < 3072, row
 

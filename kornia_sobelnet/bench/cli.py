@@ -474,7 +474,8 @@ def add_bench_parser(sub) -> None:
 
     p = bench.add_parser("memory", help="peak resident memory of one extract() on large images (fresh process)")
     p.add_argument("--sizes", default="10000x10000", help="WxH list")
-    p.add_argument("--configs", default="fast", help="comma-separated: lite, fast, paper")
+    p.add_argument("--configs", default="lite", help="comma-separated: lite (the default feature, at its "
+                   "image_scales), fast, paper")
     p.add_argument("--max-keypoints", type=int, default=2048)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--whole", action="store_true", help="also the whole-image paths (no strips), for comparison")

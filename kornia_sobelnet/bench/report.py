@@ -302,7 +302,9 @@ _SCALE_SETS = (("`(1.0,)` (the default to 0.6.3)", "val_homography", "sobelnet-o
                ("**`(0.75, 0.5)` (default)**", "val_scales_0.75_0.5", "sobelnet", "0.75_0.5"),
                *((f"`({a}, {b})`", f"val_scales_{a}_{b}", "sobelnet", f"{a}_{b}")
                  for a, b in (("0.8", "0.5"), ("0.84", "0.5"), ("0.8", "0.6"), ("0.84", "0.6"))),
-               ("`(1.0, 0.5)`", "val_lite_ms05", "sobelnet", "1_0.5"))
+               ("`(1.0, 0.5)`", "val_lite_ms05", "sobelnet", "1_0.5"),
+               ("`(0.6, 0.4)`", "val_scales_0.6_0.4", "sobelnet", "0.6_0.4"),
+               ("`(0.75, 0.5, 0.35)`", "val_scales_0.75_0.5_0.35", "sobelnet", "0.75_0.5_0.35"))
 #: the scale sets measured at three validation image sizes (the ``scale_sizes`` table)
 _SIZE_CHECKED = ("1", "0.7071_0.5", "0.75_0.5", "1_0.5")
 _CONTROL_ROWS = (("default, torch's fixed threads", "sobelnet-fixed-threads"),
