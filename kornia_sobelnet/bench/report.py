@@ -519,6 +519,11 @@ TABLES: dict[str, Table] = {
     "checks": Table((Row("NMS 3", "val_nms3", "sobelnet"), Row("NMS 5 (the default)", "val_sr0.001", "sobelnet"),
                      Row("NMS 9", "val_nms9", "sobelnet"), Row("NMS 15", "val_nms15", "sobelnet")), _CHECK_COLS,
                     note="score_ratio 0.001 (the default of 0.6.2, when these ran) in every row; 2048 keypoints."),
+    "checks_scales": Table((Row("NMS 3", "val_ms_nms3", "sobelnet"),
+                            Row("**NMS 5 (the default)**", "val_homography", "sobelnet"),
+                            Row("NMS 9", "val_ms_nms9", "sobelnet")), _CHECK_COLS,
+                           note="The default of 0.6.4 (`image_scales=(0.75, 0.5)`, score_ratio 0.01) in every row; "
+                                "2048 keypoints, mutual NN, RANSAC 3 px."),
     "score_ratio": Table((*(Row(f"**score_ratio {r:g} (default)**" if r == 0.01 else f"score_ratio {r:g}"
                                 + (" (the default before 0.6.3)" if r == 0.001 else ""), f"val_sr{r:g}", "sobelnet")
                             for r in _SCORE_RATIOS),
