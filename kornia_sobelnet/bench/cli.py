@@ -14,7 +14,7 @@ from .. import __version__
 from ..detector import detector_default_conf
 from ..errors import require_extra
 from ..factory import image_scales_arg, upright_arg
-from .extractors import DEFAULT_METHODS, METHODS, PeerUnavailable, build_extractor
+from .extractors import DEFAULT_METHODS, METHODS, PeerUnavailable, build_extractor, method_image_scales
 
 __all__ = ["add_bench_parser", "markdown_table"]
 
@@ -58,21 +58,6 @@ def _report_skipped(skipped: dict[str, str]) -> str:
     return "\n".join(f"skipped {k}: {v}" for k, v in skipped.items())
 
 
-def method_image_scales(method: str, args=None) -> tuple[float, ...]:
-    """The ``image_scales`` one of our bench methods extracts at: its own fixed set, else ``--image-scales``, else
-    the package default of its config and ``upright`` (:func:`~kornia_sobelnet.feature.default_image_scales`)."""
-    from ..feature import DEFAULT_CONFIG, default_image_scales
-    from .extractors import SOBELNET_METHODS
-
-    spec = SOBELNET_METHODS.get(method, (None, "fp32"))
-    if len(spec) > 4 and spec[4] is not None:
-        return tuple(spec[4])
-    if getattr(args, "image_scales", None) is not None:
-        return tuple(args.image_scales)
-    upright = spec[5] if len(spec) > 5 and spec[5] is not None else getattr(args, "upright", True)
-    return default_image_scales(spec[0] or DEFAULT_CONFIG, upright)
-
-
 def run_meta(args, methods=()) -> dict:
     """What a result file needs to be read without its log: the command, when, the package and torch versions,
     threads, the CPU's native bf16 and, for our methods, the DesNet precision that ran (``auto`` resolved), the
@@ -86,7 +71,9 @@ def run_meta(args, methods=()) -> dict:
                  for m in methods if m.startswith("sobelnet")}
     if "sobelnet-bf16-vs-fp32" in precision and amp == "fp32":  # a pair's first image in bf16, its second in fp32
         precision["sobelnet-bf16-vs-fp32"] = "bf16 / fp32"
-    scales = {m: ",".join(f"{v:g}" for v in method_image_scales(m, args)) for m in methods if m.startswith("sobelnet")}
+    scales = {m: ",".join(f"{v:g}" for v in method_image_scales(m, getattr(args, "image_scales", None),
+                                                                 getattr(args, "upright", True)))
+              for m in methods if m.startswith("sobelnet")}
     return {"command": getattr(args, "command", None), "date": time.strftime("%Y-%m-%d"),
             "torch": torch.__version__, "threads": getattr(args, "threads", torch.get_num_threads()),
             "cpu": platform.processor() or platform.machine(), "cpu_native_bf16": native_cpu_bf16(),

@@ -20,7 +20,8 @@ from typing import Callable
 import numpy as np
 import torch
 
-__all__ = ["Features", "Extractor", "to_u8", "PeerUnavailable", "METHODS", "build_extractor", "DEFAULT_METHODS"]
+__all__ = ["Features", "Extractor", "to_u8", "PeerUnavailable", "METHODS", "build_extractor", "DEFAULT_METHODS",
+           "method_image_scales"]
 
 
 class PeerUnavailable(RuntimeError):
@@ -267,6 +268,22 @@ SOBELNET_METHODS: dict[str, tuple] = {
     "sobelnet-paper-rot": ("paper", "fp32", None, "auto", None, False),
     "sobelnet-upright": (None, "fp32", None, "auto", None, True),  # the default whatever --upright says
 }
+
+
+def method_image_scales(method: str, image_scales: tuple[float, ...] | None = None, upright: bool = True
+                        ) -> tuple[float, ...]:
+    """The ``image_scales`` one of our methods extracts at (as :func:`_sobelnet` builds it): its own fixed set, else
+    ``image_scales`` (``--image-scales``), else the package default of its config and ``upright``
+    (:func:`~kornia_sobelnet.feature.default_image_scales`; a fixed ``upright`` of the method wins)."""
+    from ..feature import DEFAULT_CONFIG, default_image_scales
+
+    config, _, _, _, fixed_scales, fixed_upright = (*SOBELNET_METHODS.get(method, (None, "fp32")), None, None,
+                                                   None, None)[:6]
+    if fixed_scales is not None:
+        return tuple(fixed_scales)
+    if image_scales is not None:
+        return tuple(image_scales)
+    return default_image_scales(config or DEFAULT_CONFIG, upright if fixed_upright is None else fixed_upright)
 
 
 def _threads(builder: Callable[..., Callable], policy: str) -> Callable[..., Callable]:

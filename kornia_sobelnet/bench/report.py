@@ -102,40 +102,42 @@ def _precision(data: dict, method: str) -> str:
 SCORE_RATIO_BEFORE_0_6_3 = 0.001
 
 
+def _methods(data: dict) -> list[str]:
+    """The methods a result file holds: its summary's keys (homography / multiview) or its rows' (speed)."""
+    summary, rows = data.get("summary"), data.get("rows")
+    if isinstance(summary, dict):
+        return [str(m) for m in summary]
+    return [str(r.get("method", "")) for r in rows or [] if isinstance(r, dict)]
+
+
+def _command_option(data: dict, flag: str) -> str | None:
+    """The value of ``flag`` (e.g. ``--score-ratio``) in the command a result file records; None without it."""
+    args = str(data.get("meta", {}).get("command") or "").split()
+    return args[args.index(flag) + 1] if flag in args[:-1] else None
+
+
 def _score_ratio(data: dict) -> float | None:
     """The SobelNet ``score_ratio`` a result file's methods of ours ran with (None: it has none of ours): the one its
     meta records, else its command's ``--score-ratio``, else :data:`SCORE_RATIO_BEFORE_0_6_3`."""
-    summary, rows = data.get("summary"), data.get("rows")
-    methods = list(summary) if isinstance(summary, dict) else [r.get("method", "") for r in rows or []
-                                                               if isinstance(r, dict)]
-    if not any(str(m).startswith("sobelnet") for m in methods):
+    if not any(m.startswith("sobelnet") for m in _methods(data)):
         return None
     meta = data.get("meta", {})
     if "score_ratio" in meta:
         return float(meta["score_ratio"])
-    args = str(meta.get("command") or "").split()
-    if "--score-ratio" in args[:-1]:
-        return float(args[args.index("--score-ratio") + 1])
-    return SCORE_RATIO_BEFORE_0_6_3
+    given = _command_option(data, "--score-ratio")
+    return SCORE_RATIO_BEFORE_0_6_3 if given is None else float(given)
 
 
 def _default_scales(data: dict) -> str | None:
     """The ``image_scales`` of a result file's ``sobelnet`` method (the package default when it ran; None: the file
     has no such method), as ``"0.75,0.5"``: the one its meta records, else its command's ``--image-scales``, else
     ``"1"`` (every default before 0.6.4 extracted at one scale)."""
-    summary, rows = data.get("summary"), data.get("rows")
-    methods = list(summary) if isinstance(summary, dict) else [r.get("method", "") for r in rows or []
-                                                               if isinstance(r, dict)]
-    if "sobelnet" not in methods:
+    if "sobelnet" not in _methods(data):
         return None
-    meta = data.get("meta", {})
-    recorded = meta.get("image_scales")
+    recorded = data.get("meta", {}).get("image_scales")
     if isinstance(recorded, dict) and "sobelnet" in recorded:
         return str(recorded["sobelnet"])
-    args = str(meta.get("command") or "").split()
-    if "--image-scales" in args[:-1]:
-        return args[args.index("--image-scales") + 1]
-    return "1"
+    return _command_option(data, "--image-scales") or "1"
 
 
 def render(table: Table, ctx: _Ctx) -> str:
