@@ -423,6 +423,10 @@ class SobelNetDesNet(LocalFeature):
             folder = Path(path)
             if not folder.is_dir():
                 raise FileNotFoundError(f"{path} is not a folder with sobelnet.pth / desnet.pth")
+            for name in ("sobelnet.pth", "desnet.pth"):  # a link to a file not there is a mistake, not "absent"
+                if (folder / name).is_symlink() and not (folder / name).exists():
+                    raise FileNotFoundError(f"{folder / name} links to {(folder / name).readlink()}, which does "
+                                            "not exist")
             sobelnet = sobelnet or (folder / "sobelnet.pth" if (folder / "sobelnet.pth").is_file() else None)
             desnet = desnet or (folder / "desnet.pth" if (folder / "desnet.pth").is_file() else None)
             if sobelnet is None and desnet is None:

@@ -18,6 +18,7 @@ __all__ = [
     "orientation_agreement",
     "match_errors",
     "corner_error",
+    "homography_zoom",
 ]
 
 
@@ -131,3 +132,21 @@ def corner_error(h_est: torch.Tensor, h_gt: torch.Tensor, w: int, h: int) -> tor
     """Mean distance between the image corners mapped by the estimated and the true homography (px)."""
     c = torch.tensor([[0.0, 0.0], [w - 1.0, 0.0], [w - 1.0, h - 1.0], [0.0, h - 1.0]], dtype=torch.float64)
     return (warp_points(h_est.double(), c) - warp_points(h_gt.double(), c)).norm(dim=1).mean()
+
+
+def homography_zoom(h_01: torch.Tensor, w: int, h: int) -> float:
+    r"""The scale change of a pair at the centre of image 0, as a factor :math:`\geq 1` (zooming in and out alike):
+    :math:`\max(s, 1/s)` with :math:`s = \sqrt{|\det J|}`, :math:`J` the Jacobian of ``h_01`` at the centre of the
+    ``w x h`` image 0 (central differences over one pixel).
+
+    Example:
+        >>> homography_zoom(torch.diag(torch.tensor([0.5, 0.5, 1.0])), 640, 480)
+        2.0
+    """
+    c = torch.tensor([[(w - 1) / 2, (h - 1) / 2]], dtype=torch.float64)
+    steps = torch.tensor([[0.5, 0.0], [-0.5, 0.0], [0.0, 0.5], [0.0, -0.5]], dtype=torch.float64)
+    q = warp_points(h_01.double(), c + steps)
+    jac = torch.stack([q[0] - q[1], q[2] - q[3]], dim=1)  # columns: d/dx, d/dy
+    s = float(jac.det().abs().sqrt())
+    return max(s, 1.0 / s) if s > 0 else float("inf")
+

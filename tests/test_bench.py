@@ -44,6 +44,7 @@ class TestHomographyMetrics:
         f1 = _feats(inside - torch.tensor([100.0, 0.0]), f0.descriptors[:2])
         r = evaluate_pair(f0, f1, h, (320, 240), (320, 240))
         assert r["kpts"] == 2 and r["rep"] == 1.0 and r["ms"] == 1.0
+        assert r["zoom"] == 1.0  # a shift changes no scale (the pair's zoom bin in the summary)
 
     @staticmethod
     def _make_dataset(tmp_path):

@@ -55,6 +55,13 @@ class TestSobelNetDesNet:
         with pytest.raises(FileNotFoundError):
             SobelNetDesNet.from_pretrained(tmp_path / "missing")
 
+    def test_from_pretrained_folder_with_a_broken_link_is_an_error(self, tmp_path, feat):
+        # a folder whose desnet.pth links to a snapshot not written yet must not fall back to the packaged DesNet
+        save_weights(tmp_path / "sobelnet.pth", feat.sobelnet.state_dict(), feat.sobelnet.conf)
+        (tmp_path / "desnet.pth").symlink_to(tmp_path / "desnet_step4000.pth")
+        with pytest.raises(FileNotFoundError, match="desnet_step4000.pth, which does not exist"):
+            SobelNetDesNet.from_pretrained(tmp_path)
+
     def test_extract_layouts(self, feat, graffiti):
         img = (graffiti[0][0, 0, :200, :300] * 255).round().to(torch.uint8)
         ref = feat.extract(img.numpy())

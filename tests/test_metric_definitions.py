@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from kornia_sobelnet.bench.extractors import Features
-from kornia_sobelnet.bench.homography import PairResult, evaluate_pair, summarize
+from kornia_sobelnet.bench.homography import PairResult, evaluate_pair, summarize, zoom_bin
 from kornia_sobelnet.bench.multiview import (
     MultiviewResult,
     epipolar_distance,
@@ -17,7 +17,7 @@ from kornia_sobelnet.bench.multiview import (
     select_pose,
     summarize_multiview,
 )
-from kornia_sobelnet.metrics import corner_error, localisation, repeatability
+from kornia_sobelnet.metrics import corner_error, homography_zoom, localisation, repeatability
 
 SIZE = (200, 100)  # (W, H) of both images
 H_SHIFT = torch.tensor([[1.0, 0.0, 5.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # x1 = x0 + 5
@@ -82,6 +82,36 @@ def test_summary_averages_pairs():
     s = summarize(rs)["m"]
     assert s["all"]["mma3"] == pytest.approx(75.0) and s["all"]["rep"] == pytest.approx(30.0)
     assert s["all"]["ms"] == pytest.approx(20.0) and s["i"]["mma3"] == pytest.approx(50.0)
+
+
+def test_zoom_is_the_scale_change_at_the_centre_either_way():
+    # a 2x zoom in or out reads 2; a rotation or a shift changes no scale; a perspective homography is read at
+    # the centre of image 0 (its local scale there), not at a corner
+    assert homography_zoom(torch.diag(torch.tensor([2.0, 2.0, 1.0])), 640, 480) == pytest.approx(2.0)
+    assert homography_zoom(torch.diag(torch.tensor([0.5, 0.5, 1.0])), 640, 480) == pytest.approx(2.0)
+    c, s = math.cos(0.4), math.sin(0.4)
+    turn = torch.tensor([[c, -s, 30.0], [s, c, -7.0], [0.0, 0.0, 1.0]])
+    assert homography_zoom(turn, 640, 480) == pytest.approx(1.0)
+    persp = torch.tensor([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 1e-3, 1.0]])  # w = 1 + y / 1000
+    y = 239.5  # the centre row of a 640x480 image: x' = x / w, y' = y / w, so det J = 1 / w^3
+    assert homography_zoom(persp, 640, 480) == pytest.approx((1 + y / 1000) ** 1.5, rel=1e-4)
+
+
+def test_summary_has_the_geometric_pairs_by_zoom():
+    # quarter-octave bins of every pair but the illumination ones: an illumination pair (zoom 1) is in no bin, a
+    # pair of another split (a real set's 'other') is; a bin with no pair is absent; each bin is its pairs' mean
+    rs = [PairResult("m", "i_s", "i", "1-2", 0.2, 0.1, [0.0, 0.0, 0.5] + [1.0] * 7, zoom=1.0),
+          PairResult("m", "v_s", "v", "1-2", 0.4, 0.3, [0.0, 0.0, 1.0] + [1.0] * 7, zoom=1.1),
+          PairResult("m", "v_s", "v", "1-3", 0.4, 0.3, [0.0, 0.0, 0.2] + [1.0] * 7, zoom=1.5),
+          PairResult("m", "v_s", "v", "1-4", 0.4, 0.3, [0.0, 0.0, 0.4] + [1.0] * 7, zoom=1.6),
+          PairResult("m", "homogr_t", "other", "1-2", 0.4, 0.3, [0.0, 0.0, 0.0] + [1.0] * 7, zoom=2.5)]
+    s = summarize(rs)["m"]
+    assert [k for k in s if k.startswith("zoom_")] == ["zoom_1-1.19", "zoom_1.41-1.68", "zoom_1.68+"]
+    assert (s["zoom_1-1.19"]["pairs"], s["zoom_1-1.19"]["mma3"]) == (1, pytest.approx(100.0))
+    assert (s["zoom_1.41-1.68"]["pairs"], s["zoom_1.41-1.68"]["mma3"]) == (2, pytest.approx(30.0))
+    assert s["zoom_1.68+"]["mma3"] == pytest.approx(0.0)
+    assert [zoom_bin(z) for z in (1.0, 2 ** 0.25, 1.5, 2 ** 0.75)] == ["zoom_1-1.19", "zoom_1.19-1.41",
+                                                                       "zoom_1.41-1.68", "zoom_1.68+"]
 
 
 def test_pose_auc_by_hand():

@@ -7,6 +7,9 @@ the share whose orientation follows the homography within 15 degrees, :func:`~ko
 orientation_agreement`), %M.S (mutual-NN descriptor matches correct at 5 px,
 / min count), %MMA at 1..10 px (correct / all mutual-NN matches), the keypoint count in the shared view, and the
 homography accuracy: mean corner error of a RANSAC (3 px) fit on the matches, <= 1 / 3 / 5 px.
+Each pair also records its scale change (``zoom``: :func:`~kornia_sobelnet.metrics.homography_zoom`, a factor
+>= 1 at the centre of image 0), and the summary has the geometric pairs (every split but illumination) once more by
+zoom (:data:`ZOOM_BINS`).
 Sequences are split by name (an ``hpatches_`` prefix is ignored): ``v_*`` viewpoint, ``i_*`` illumination,
 ``r_*`` in-plane rotation (``bench make-val --families rotation``), anything else ``other``; ``all`` is every pair.
 """
@@ -21,16 +24,37 @@ import numpy as np
 import torch
 
 from ..io import read_image_u8
-from ..metrics import corner_error, localisation, match_errors, orientation_agreement, repeatability, shared_view
+from ..metrics import (
+    corner_error,
+    homography_zoom,
+    localisation,
+    match_errors,
+    orientation_agreement,
+    repeatability,
+    shared_view,
+)
 from .extractors import Extractor, Features
 from .matching import find_homography, mutual_nn
 
-__all__ = ["SPLITS", "HomographyPair", "read_sequences", "evaluate_pair", "evaluate_homography", "summarize", "THRESHOLDS"]
+__all__ = ["SPLITS", "ZOOM_BINS", "zoom_bin", "HomographyPair", "read_sequences", "evaluate_pair", "evaluate_homography",
+           "summarize", "THRESHOLDS"]
 
 THRESHOLDS = list(range(1, 11))
 
 #: sequence-name prefix -> split (``other``: any other name; ``all``: every pair)
 SPLITS: dict[str, str] = {"v": "viewpoint", "i": "illumination", "r": "rotation"}
+
+#: Edges of the scale-change bins of the geometric pairs (every split but illumination) in the summary (quarter
+#: octaves: 2^0.25, 2^0.5, 2^0.75): entries ``zoom_1-1.19``, ``zoom_1.19-1.41``, ``zoom_1.41-1.68`` and ``zoom_1.68+``,
+#: beside the splits.
+ZOOM_BINS: tuple[float, ...] = (2 ** 0.25, 2 ** 0.5, 2 ** 0.75)
+
+
+def zoom_bin(zoom: float) -> str:
+    """The summary name of the geometric pairs whose ``zoom`` (>= 1) falls in one of the :data:`ZOOM_BINS`."""
+    i = sum(zoom >= edge for edge in ZOOM_BINS)  # the number of edges at or below the zoom
+    lo = (1.0, *ZOOM_BINS)[i]
+    return f"zoom_{lo:.3g}+" if i == len(ZOOM_BINS) else f"zoom_{lo:.3g}-{ZOOM_BINS[i]:.3g}"
 
 
 @dataclass
@@ -81,6 +105,7 @@ class PairResult:
     time_s: float = 0.0
     loc1: float = 0.0
     ori15: float | None = None  # methods that give orientations (RootSIFT, ORB, ours with upright=False)
+    zoom: float = 1.0  # the pair's scale change at the centre of image 0 (metrics.homography_zoom), >= 1
 
 
 def evaluate_pair(f0, f1, h_01: torch.Tensor, size0, size1) -> dict:
@@ -102,7 +127,7 @@ def evaluate_pair(f0, f1, h_01: torch.Tensor, size0, size1) -> dict:
         ori15 = orientation_agreement(f0.keypoints[m0], f1.keypoints[m1], f0.orientations[m0], f1.orientations[m1],
                                       h_01, size0, size1)
     return {"rep": rep, "ms": ms, "mma": mma, "kpts": n, "matches": int(pairs.shape[0]), "h_error": h_err,
-            "loc1": loc1, "ori15": ori15}
+            "loc1": loc1, "ori15": ori15, "zoom": homography_zoom(h_01, *size0)}
 
 
 def equal_count_name(method: str, reference: str) -> str:
@@ -159,13 +184,20 @@ def evaluate_homography(extractors: list[Extractor], pairs: list[HomographyPair]
 
 
 def summarize(results: list[PairResult]) -> dict[str, dict[str, dict[str, float]]]:
-    """method -> split (v / i / r / other / all) -> mean metrics (percent) over pairs."""
+    """method -> split (v / i / r / other / all), then the geometric pairs (all but ``i``) by scale change
+    (:func:`zoom_bin`, in ascending order) -> mean metrics (percent) over pairs."""
     out: dict[str, dict[str, dict[str, float]]] = {}
+    bins = [zoom_bin(z) for z in (1.0, *ZOOM_BINS)]
     for method in dict.fromkeys(r.method for r in results):
         rs = [r for r in results if r.method == method]
         out[method] = {}
-        for split in [*SPLITS, "other", "all"]:
-            sub = rs if split == "all" else [r for r in rs if r.split == split]
+        for split in [*SPLITS, "other", "all", *bins]:
+            if split == "all":
+                sub = rs
+            elif split in bins:
+                sub = [r for r in rs if r.split != "i" and zoom_bin(r.zoom) == split]
+            else:
+                sub = [r for r in rs if r.split == split]
             if not sub:
                 continue
             mma = np.mean([r.mma for r in sub], axis=0)

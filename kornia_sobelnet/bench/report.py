@@ -314,6 +314,26 @@ _CONTROL_ROWS = (("default, torch's fixed threads", "sobelnet-fixed-threads"),
                  ("XFeat under the default's thread policy", "xfeat-thread-policy"))
 
 
+#: The rows of the scale-change tables: ours and the peers that show the trend (the ``zoom_*`` summary entries).
+_ZOOM_ROWS = (("**default** (`lite`, `image_scales=(0.75, 0.5)`)", "sobelnet"), (_ONE_SCALE_LABEL, "sobelnet-one-scale"),
+              (_COARSER_LABEL, "sobelnet-ms"), ("`paper` configuration", "sobelnet-paper"), ("OpenCV RootSIFT", "sift"),
+              ("XFeat", "xfeat"), ("ALIKED-t16", "aliked-t16"))
+
+
+def _zoom_table(source: str) -> Table:
+    """MMA@1 / @3 of the geometric pairs of ``source`` by scale change (``bench.homography.ZOOM_BINS``), with each
+    bin's pair count: where the gap to RootSIFT is."""
+    from .homography import ZOOM_BINS, zoom_bin
+
+    bins = [zoom_bin(z) for z in (1.0, *ZOOM_BINS)]
+    cols = tuple(Col(f"zoom {b.removeprefix('zoom_')}: %MMA@1 / @3 / pairs", "mma1/mma3/pairs", split=b)
+                 for b in bins)
+    rows = tuple(Row(label, source, m, peer=m not in _OURS) for label, m in _ZOOM_ROWS)
+    return Table(rows, cols, note="Every pair but the illumination ones (the 2048-keypoint runs above), grouped by "
+                                  "the scale change at the centre of the first image (`metrics.homography_zoom`, zooming in "
+                                  "and out alike; quarter-octave bins); \"-\": a bin without pairs.")
+
+
 def _lite_descriptor_rows(root: Path) -> tuple[Row, ...]:
     """The ``lite`` DesNet's alternatives and its runs' snapshots (``docs/results/val_lite_ds2_<step>.json``; the
     descriptor-teacher run ``val_lite_sddh_<step>``, the stride-16 DesNet ``val_lite_w16_<step>``)."""
@@ -327,6 +347,23 @@ def _lite_descriptor_rows(root: Path) -> tuple[Row, ...]:
             f"val_lite_sddh_{st}", "sobelnet") for st in _steps(root, "val_lite_sddh_")) + tuple(
         Row(f"stride 16, 128 channels at 1/16 (`w16`), step {st}", f"val_lite_w16_{st}", "sobelnet")
         for st in _steps(root, "val_lite_w16_"))
+
+
+def _lite_finetune_rows(root: Path) -> tuple[Row, ...]:
+    """The ``lite`` DesNet both fine-tuning runs started from, at the default's two scales (``val_lite_ft_start``),
+    then the runs' snapshots (``docs/results/val_lite_ftA_<step>.json``: a wider scale change;
+    ``val_lite_ftB_<step>``: the same recipe on a fresh data stream)."""
+    shipped = _shipped(root).get("desnet_lite_ft")
+    def label(run: str, what: str, st: int) -> str:
+        text = f"{what}, step +{st}"
+        return f"**{text} (shipped)**" if shipped == f"{run}_{st}" else text
+
+    return ((Row("`desnet_lite.pth` of 0.6.1-0.6.4 (step 4500 of its run), the start of both runs",
+                 "val_lite_ft_start", "sobelnet"),)
+            + tuple(Row(label("ftA", "scale change 0.5-2.0 (`data.transform.scale=[0.5,2.0]`)", st),
+                        f"val_lite_ftA_{st}", "sobelnet") for st in _steps(root, "val_lite_ftA_"))
+            + tuple(Row(label("ftB", "the same recipe, a fresh data stream (`seed=1`)", st), f"val_lite_ftB_{st}",
+                        "sobelnet") for st in _steps(root, "val_lite_ftB_")))
 
 
 def _rotation_snapshots(root: Path) -> tuple[Row, ...]:
@@ -461,6 +498,14 @@ TABLES: dict[str, Table] = {
         _CHECK_COLS, note="Validation benchmark, the 0.5.0 `fast` DesNet in every row, 2048 keypoints, NMS 5. "
                           "SobelNet GMACs at 640x480: `fast` 0.108, `lite` 0.138, one level 0.088. Chosen: the "
                           "highest mean of MMA@1, MMA@3 and H@3."),
+    "lite_finetune": Table(_lite_finetune_rows,
+                           _CHECK_COLS + (Col("viewpoint MMA@1 / @3", "mma1/mma3", split="v"),
+                                          Col("zoom 1.68+ MMA@1 / @3", "mma1/mma3", split="zoom_1.68+")),
+                           note="Validation benchmark at the default's settings (`image_scales=(0.75, 0.5)`, 2048 "
+                                "keypoints, NMS 5, score_ratio 0.01), the shipped `lite` SobelNet in every row. "
+                                "Chosen: the highest mean of MMA@1, MMA@3 and H@3."),
+    "zoom_validation": _zoom_table("val_homography{peers}"),
+    "zoom_test": _zoom_table("test_homography{peers}"),
     "lite_descriptor": Table(_lite_descriptor_rows,
                              _CHECK_COLS + (Col("viewpoint MMA@1 / @3", "mma1/mma3", split="v"),),
                              note="Validation benchmark, the shipped `lite` SobelNet in every row, 2048 keypoints, "
