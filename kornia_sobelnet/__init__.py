@@ -5,7 +5,7 @@
 >>> feat = SobelNetDesNet(pretrained=False, num_features=128).eval()
 >>> out = feat.extract(torch.rand(120, 160))
 >>> sorted(out)
-['descriptors', 'image_size', 'keypoints', 'scores']
+['descriptors', 'image_size', 'keypoints', 'scales', 'scores']
 """
 
 from .desnet import DesNet

@@ -99,7 +99,7 @@ class OnnxSobelNetDesNet:
         return torch.from_numpy(sess.run(None, {"image": image.numpy()})[0])
 
     def detect_and_describe(self, img: torch.Tensor):
-        kp, descs, _ = self._detect_describe(img)
+        kp, descs, _, _ = self._detect_describe(img)
         return kp, descs
 
     def _detect_describe(self, img: torch.Tensor):
@@ -124,7 +124,7 @@ class OnnxSobelNetDesNet:
         else:  # the rotation variant: in each keypoint's frame (SobelNetDesNet(upright=False))
             lafs = keypoint_lafs(kp, keypoint_laf_scales(kp, level, self.conf), ori)
             descs = describe_in_frames(describe, lafs, level)
-        return kp, descs * kp.mask[..., None], ori
+        return kp, descs * kp.mask[..., None], ori, level
 
     def _detect(self, image: torch.Tensor, mask: torch.Tensor | None) -> Keypoints:
         return detect_with_conf(self._run(self.sobelnet, image), self.conf)
@@ -138,5 +138,5 @@ class OnnxSobelNetDesNet:
 
     def extract(self, image: ArrayLike) -> dict[str, torch.Tensor]:
         img = to_gray_tensor(image).float().contiguous()
-        kp, descs, ori = self._detect_describe(img)
-        return single_image_features(kp, descs, img, ori)
+        kp, descs, ori, level = self._detect_describe(img)
+        return single_image_features(kp, descs, img, ori, keypoint_laf_scales(kp, level, self.conf))

@@ -145,9 +145,10 @@ def _check_config(config: str) -> None:
 
 
 def single_image_features(kp: Keypoints, descs: torch.Tensor, img: torch.Tensor,
-                          orientations: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+                          orientations: torch.Tensor | None = None, scales: torch.Tensor | None = None
+                          ) -> dict[str, torch.Tensor]:
     """The ``extract`` dict of a batch of one: filled slots only, plus the image size (W, H) and, when given, the
-    orientations (N,) in degrees."""
+    orientations (N,) in degrees and the keypoints' LAF scales (N,) in pixels."""
     m = kp.mask[0]
     n = int(m.sum())
     if bool(m[:n].all()):  # the filled slots come first (best score first): slices, not a copy of the rows
@@ -160,6 +161,8 @@ def single_image_features(kp: Keypoints, descs: torch.Tensor, img: torch.Tensor,
     }
     if orientations is not None:
         out["orientations"] = orientations[0][m]
+    if scales is not None:
+        out["scales"] = scales[0][m]
     return out
 
 
@@ -506,8 +509,11 @@ class SobelNetDesNet(LocalFeature):
             channel_order: ``"rgb"`` (kornia, PIL) or ``"bgr"`` (OpenCV) for three channels.
 
         Returns:
-            ``{"keypoints": (N, 2) px (x, y), "scores": (N,), "descriptors": (N, D), "image_size": (2,) (W, H)}``
-            with only the filled slots, best score first; with ``upright=False`` also ``"orientations": (N,)``
+            ``{"keypoints": (N, 2) px (x, y), "scores": (N,), "descriptors": (N, D), "scales": (N,),
+            "image_size": (2,) (W, H)}`` with only the filled slots, best score first; ``"scales"`` is each
+            keypoint's LAF scale in pixels, ``laf_scale / s`` of the image scale ``s`` that found it (the LAFs'
+            :func:`kornia.feature.get_laf_scale`; for scale-consistent matching,
+            :func:`~kornia_sobelnet.matching.scale_consistent_pairs`); with ``upright=False`` also ``"orientations": (N,)``
             in degrees (kornia's LAF convention, :func:`~kornia_sobelnet.ops.centroid_orientation`). The
             descriptors are L2-normalised float32, DesNet run in ``desnet_precision`` (``fp32`` by default: the
             same on every machine).
@@ -522,7 +528,7 @@ class SobelNetDesNet(LocalFeature):
             >>> image = np.random.default_rng(0).integers(0, 256, (96, 128, 3), dtype=np.uint8)  # as read from disk
             >>> out = feat.extract(image)
             >>> sorted(out), out["keypoints"].shape[1], out["descriptors"].shape[1], out["image_size"].tolist()
-            (['descriptors', 'image_size', 'keypoints', 'scores'], 2, 128, [128, 96])
+            (['descriptors', 'image_size', 'keypoints', 'scales', 'scores'], 2, 128, [128, 96])
             >>> len(out["keypoints"]) == len(out["descriptors"]) <= 100
             True
         """
@@ -530,5 +536,5 @@ class SobelNetDesNet(LocalFeature):
         img = to_gray_tensor(image, channel_order).to(device=p.device, dtype=p.dtype)
         img = self._checked_gray(img)  # the one check of the pixels (to_gray_tensor checked the layout)
         with self._threads(img):
-            kp, descs, ori, _ = self._detect_describe(img)
-            return single_image_features(kp, descs, img, ori)
+            kp, descs, ori, level = self._detect_describe(img)
+            return single_image_features(kp, descs, img, ori, self.detector.laf_scales(kp, level))

@@ -10,7 +10,10 @@ import torch
 from kornia.feature import DescriptorMatcher
 from kornia.geometry.ransac import RANSAC
 
-__all__ = ["match_descriptors", "GeometryFit", "fit_geometry", "geometry_backend", "GEOMETRY_BACKENDS"]
+from .metrics import mutual_nn_pairs
+
+__all__ = ["match_descriptors", "scale_consistent_pairs", "SCALE_TOLERANCE", "GeometryFit", "fit_geometry",
+           "geometry_backend", "GEOMETRY_BACKENDS"]
 
 
 def match_descriptors(desc0: torch.Tensor, desc1: torch.Tensor, mode: str = "mnn", th: float = 0.95
@@ -21,6 +24,52 @@ def match_descriptors(desc0: torch.Tensor, desc1: torch.Tensor, mode: str = "mnn
         return torch.empty(0, 2, dtype=torch.long, device=desc0.device)
     _, idxs = DescriptorMatcher(mode, th)(desc0, desc1)
     return idxs
+
+
+#: Octaves (log2 of the ratio of two keypoints' scales) a match may be off the pair's dominant ratio in
+#: :func:`scale_consistent_pairs`: half the default's level step (log2(0.75 / 0.5) = 0.58), so for
+#: ``image_scales=(0.75, 0.5)`` exactly one level offset is kept.
+SCALE_TOLERANCE: float = 0.3
+
+
+def scale_consistent_pairs(dist: torch.Tensor, scale0: torch.Tensor, scale1: torch.Tensor,
+                           tol: float = SCALE_TOLERANCE) -> torch.Tensor:
+    r"""Mutual nearest neighbours (K, 2) of a (N0, N1) descriptor distance matrix among the pairs whose scale ratio
+    agrees with the pair of images' dominant one.
+
+    A homography changes the scale of every part of a plane by about the same factor, so the true matches share one
+    :math:`r = \log_2(s_1 / s_0)` of their keypoint scales (``scale0`` (N0,), ``scale1`` (N1,): LAF scales, or any
+    size proportional to them, e.g. ``extract()["scales"]`` or OpenCV's ``KeyPoint.size``). The plain mutual nearest
+    neighbours vote for it (the :math:`r` with the most others within ``tol`` octaves, then the median of those);
+    the mutual nearest neighbours are then taken again among the pairs within ``tol`` of it. A keypoint described
+    at the wrong scale (on a level that does not match the other image's zoom) can no longer win.
+
+    Example:
+        >>> d = torch.tensor([[0.3, 0.9, 0.2, 0.9],   # keypoint 0's partner is 0 (at twice its scale), but 2,
+        ...                   [0.8, 0.2, 0.9, 0.9],   # a keypoint at its own scale, is nearer
+        ...                   [0.9, 0.9, 0.9, 0.1]])
+        >>> s0, s1 = torch.ones(3), torch.tensor([2.0, 2.0, 1.0, 2.0])
+        >>> mutual_nn_pairs(d).tolist()
+        [[0, 2], [1, 1], [2, 3]]
+        >>> scale_consistent_pairs(d, s0, s1).tolist()  # two of three plain matches vote for r = 1
+        [[0, 0], [1, 1], [2, 3]]
+    """
+    if dist.dim() != 2 or scale0.shape != dist.shape[:1] or scale1.shape != dist.shape[1:]:
+        raise ValueError(f"scales {tuple(scale0.shape)} / {tuple(scale1.shape)} must match the distances' "
+                         f"{tuple(dist.shape)}")
+    if not (bool((scale0 > 0).all()) and bool((scale1 > 0).all())):
+        raise ValueError("keypoint scales must be positive")
+    first = mutual_nn_pairs(dist)
+    if first.shape[0] == 0:
+        return first
+    ratio = torch.log2(scale1.to(torch.float64))[None, :] - torch.log2(scale0.to(torch.float64))[:, None]
+    r = ratio[first[:, 0], first[:, 1]]
+    votes = ((r[:, None] - r[None, :]).abs() <= tol).sum(dim=1)
+    best = r[votes.argmax()]
+    dominant = r[(r - best).abs() <= tol].median()
+    allowed = (ratio - dominant).abs() <= tol
+    pairs = mutual_nn_pairs(dist.masked_fill(~allowed, float("inf")))
+    return pairs[allowed[pairs[:, 0], pairs[:, 1]]]  # a row or column with no allowed pair gives none
 
 
 class GeometryFit(NamedTuple):

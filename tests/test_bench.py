@@ -45,6 +45,16 @@ class TestHomographyMetrics:
         r = evaluate_pair(f0, f1, h, (320, 240), (320, 240))
         assert r["kpts"] == 2 and r["rep"] == 1.0 and r["ms"] == 1.0
         assert r["zoom"] == 1.0  # a shift changes no scale (the pair's zoom bin in the summary)
+        # without keypoint scales the scale-consistent matcher is the plain one
+        assert evaluate_pair(f0, f1, h, (320, 240), (320, 240), "scale-mnn") == r
+
+    def test_features_rows_keep_every_field(self):
+        f = Features(torch.rand(3, 2), torch.rand(3, 8), torch.tensor([0.25, 0.75, 0.5]), torch.tensor([1.0, 2, 3]),
+                     torch.tensor([4.0, 8, 16]))
+        best = f.best(2)
+        assert best.scores.tolist() == [0.75, 0.5] and best.scales.tolist() == [8.0, 16.0]
+        assert best.orientations.tolist() == [2.0, 3.0]
+        assert f.rows(torch.tensor([True, False, True])).scales.tolist() == [4.0, 16.0]
 
     @staticmethod
     def _make_dataset(tmp_path):
@@ -81,6 +91,16 @@ class TestHomographyMetrics:
         sift_all = data["summary"]["sift"]["all"]
         # identical images, identity H (SIFT repeats some locations with several orientations: rep < 100)
         assert sift_all["rep"] > 85 and sift_all["mma3"] > 90 and sift_all["h3"] == 100.0
+        # scale-consistent matching: identical images keep every scale ratio at 0, so nothing a plain MNN found
+        # is lost (the recorded command names the matcher)
+        out2 = tmp_path / "out2"
+        assert main(["bench", "homography", str(root), "--methods", "sobelnet,sift", "--max-keypoints", "300",
+                     "--out", str(out2), "--no-progress", "--matcher", "scale-mnn"]) == 0
+        assert "scale-consistent mutual-NN matching" in capsys.readouterr().out
+        scaled = json.loads((out2 / "homography.json").read_text())
+        assert "--matcher scale-mnn" in scaled["meta"]["command"]
+        for m in ("sobelnet", "sift"):
+            assert scaled["summary"][m]["all"]["mma3"] >= data["summary"][m]["all"]["mma3"] - 1e-9
 
 
 def _camera(yaw_deg, t):

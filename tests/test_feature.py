@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
 import torch
-from kornia.feature import DescriptorMatcher, LocalFeatureMatcher, laf_is_filled
+from kornia.feature import DescriptorMatcher, LocalFeatureMatcher, get_laf_scale, laf_is_filled
 from kornia.geometry.ransac import RANSAC
 
 from kornia_sobelnet import DesNet, SobelNet, SobelNetDesNet, WeightsNotFoundError
-from kornia_sobelnet.matching import fit_geometry, match_descriptors
+from kornia_sobelnet.matching import fit_geometry, match_descriptors, scale_consistent_pairs
 from kornia_sobelnet.weights import save_weights
 
 
@@ -62,10 +62,24 @@ class TestSobelNetDesNet:
         with pytest.raises(FileNotFoundError, match="desnet_step4000.pth, which does not exist"):
             SobelNetDesNet.from_pretrained(tmp_path)
 
+    def test_extract_gives_each_keypoints_laf_scale(self, graffiti):
+        # laf_scale / s of the image scale that found it: the LAFs' scale, which scale-consistent matching reads
+        torch.manual_seed(0)
+        feat = SobelNetDesNet(pretrained=False, num_features=256, nms_size=5, image_scales=(0.75, 0.5)).eval()
+        img = graffiti[0][0, 0, :200, :300]
+        out = feat.extract(img)
+        lafs = feat(img[None, None])[0]
+        laf = feat.conf["laf_scale"]
+        levels = torch.tensor([laf / 0.75, laf / 0.5])
+        assert bool(torch.isclose(out["scales"][:, None], levels).any(dim=1).all())  # one of the two, each
+        assert out["scales"].shape == out["scores"].shape
+        filled = get_laf_scale(lafs)[0, : len(out["scales"]), 0, 0]
+        torch.testing.assert_close(out["scales"], filled)
+
     def test_extract_layouts(self, feat, graffiti):
         img = (graffiti[0][0, 0, :200, :300] * 255).round().to(torch.uint8)
         ref = feat.extract(img.numpy())
-        assert set(ref) == {"keypoints", "scores", "descriptors", "image_size"}
+        assert set(ref) == {"keypoints", "scores", "descriptors", "scales", "image_size"}
         n = ref["keypoints"].shape[0]
         assert 0 < n <= 256 and ref["descriptors"].shape == (n, 128) and ref["scores"].shape == (n,)
         assert ref["image_size"].tolist() == [300, 200]
@@ -109,6 +123,33 @@ class TestSobelNetDesNet:
         assert out["keypoints"].shape == (0, 2) and out["descriptors"].shape == (0, 128)
         assert match_descriptors(out["descriptors"], out["descriptors"], "smnn").shape == (0, 2)
         assert fit_geometry(out["keypoints"], out["keypoints"]).model is None
+
+    def test_scale_consistent_matching(self):
+        from kornia_sobelnet.metrics import mutual_nn_pairs
+
+        g = torch.Generator().manual_seed(0)
+        d = torch.rand(6, 7, generator=g)
+        # every scale ratio the same: exactly the plain mutual nearest neighbours
+        same = scale_consistent_pairs(d, torch.full((6,), 16.0), torch.full((7,), 32.0))
+        assert same.tolist() == mutual_nn_pairs(d).tolist()
+        # four true pairs at twice the scale in image 1, one distractor at the same scale nearer to keypoint 0:
+        # plain MNN takes the distractor, the scale-consistent matcher the true partner
+        d = torch.full((4, 5), 0.9)
+        for i in range(4):
+            d[i, i] = 0.3
+        d[0, 4] = 0.1
+        s0, s1 = torch.ones(4), torch.tensor([2.0, 2.0, 2.0, 2.0, 1.0])
+        assert [0, 4] in mutual_nn_pairs(d).tolist()
+        assert scale_consistent_pairs(d, s0, s1).tolist() == [[0, 0], [1, 1], [2, 2], [3, 3]]
+        # within the tolerance a ratio counts as the dominant one; beyond it the pair is never matched
+        near = torch.tensor([2.0 * 2 ** 0.2, 2.0, 2.0, 2.0, 1.0])
+        assert scale_consistent_pairs(d, s0, near).tolist() == [[0, 0], [1, 1], [2, 2], [3, 3]]
+        assert scale_consistent_pairs(d, s0, near, tol=0.1).tolist() == [[1, 1], [2, 2], [3, 3]]
+        assert scale_consistent_pairs(torch.zeros(0, 3), torch.ones(0), torch.ones(3)).shape == (0, 2)
+        with pytest.raises(ValueError, match="must match"):
+            scale_consistent_pairs(d, s0, torch.ones(4))
+        with pytest.raises(ValueError, match="positive"):
+            scale_consistent_pairs(d, torch.zeros(4), s1)
 
     def test_local_feature_matcher_pipeline(self, feat, graffiti):
         """kornia's LocalFeatureMatcher + DescriptorMatcher('smnn') + RANSAC on a crop and a shifted crop."""

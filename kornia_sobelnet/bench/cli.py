@@ -107,11 +107,13 @@ def cmd_homography(args) -> None:
     torch.set_num_threads(args.threads)
     pairs = read_sequences(args.root)
     extractors, skipped = _build(_methods(args.methods), args)
-    results = evaluate_homography(extractors, pairs, progress=not args.no_progress, equal_count=args.equal_count)
+    results = evaluate_homography(extractors, pairs, progress=not args.no_progress, equal_count=args.equal_count,
+                                  matcher=args.matcher)
     summary = summarize(results)
     print(_header(args, "homography"))
     print(f"{len(pairs)} pairs from {args.root}; max {args.max_keypoints} keypoints, NMS {args.nms_size} (SobelNet), "
-          f"mutual-NN matching, RANSAC 3 px; SobelNet precision {args.precision}"
+          + ("mutual-NN" if args.matcher == "mnn" else "scale-consistent mutual-NN")
+          + f" matching, RANSAC 3 px; SobelNet precision {args.precision}"
           + (f"; rows '@{args.equal_count}-count': each image capped at the keypoints {args.equal_count} returns there"
              if args.equal_count else ""))
     rows = []
@@ -450,6 +452,10 @@ def add_bench_parser(sub) -> None:
     p.add_argument("--equal-count", default=None, metavar="METHOD",
                    help="also evaluate every other method with, on each image, only its best keypoints up to the "
                         "number METHOD (one of --methods, e.g. sift) returns there: rows METHOD@<ref>-count")
+    p.add_argument("--matcher", default="mnn", choices=["mnn", "scale-mnn"],
+                   help="mnn: mutual nearest neighbours (every table's protocol); scale-mnn: mutual nearest "
+                        "neighbours among the pairs whose keypoint-scale ratio agrees with the pair's dominant one, "
+                        "for the methods that give keypoint scales (ours, OpenCV SIFT / ORB, kornia SIFT)")
     p.set_defaults(func=cmd_homography)
 
     p = bench.add_parser("sfm", help="scenes of images (+ cameras.json): COLMAP sparse reconstruction (Table III)")

@@ -34,6 +34,7 @@ class Features:
     descriptors: torch.Tensor  # (N, D) float32 (L2-normalised), or uint8 (N, 32) for binary ORB
     scores: torch.Tensor  # (N,)
     orientations: torch.Tensor | None = None  # (N,) degrees, kornia's LAF convention; None: the method gives none
+    scales: torch.Tensor | None = None  # (N,) keypoint scale in px (LAF scale, OpenCV's size); None: none given
 
     @property
     def binary(self) -> bool:
@@ -44,9 +45,13 @@ class Features:
         """The ``n`` best-scoring features (all of them when there are no more than ``n``), in score order."""
         if self.keypoints.shape[0] <= n:
             return self
-        order = self.scores.argsort(descending=True, stable=True)[:n]
-        return Features(self.keypoints[order], self.descriptors[order], self.scores[order],
-                        None if self.orientations is None else self.orientations[order])
+        return self.rows(self.scores.argsort(descending=True, stable=True)[:n])
+
+    def rows(self, index: torch.Tensor) -> Features:
+        """The features at ``index`` (a boolean mask or indices), every per-keypoint field alike."""
+        return Features(self.keypoints[index], self.descriptors[index], self.scores[index],
+                        None if self.orientations is None else self.orientations[index],
+                        None if self.scales is None else self.scales[index])
 
 
 def to_u8(image: np.ndarray | torch.Tensor) -> np.ndarray:
@@ -99,10 +104,11 @@ def _cv2():
 def _cv_features(kps, desc, n: int, binary: bool) -> Features:
     if desc is None or len(kps) == 0:
         d = torch.zeros(0, 32 if binary else 128, dtype=torch.uint8 if binary else torch.float32)
-        return Features(torch.zeros(0, 2), d, torch.zeros(0))
+        return Features(torch.zeros(0, 2), d, torch.zeros(0), torch.zeros(0), torch.zeros(0))
     xy = torch.tensor([k.pt for k in kps], dtype=torch.float32)
     resp = torch.tensor([k.response for k in kps], dtype=torch.float32)
     ori = -torch.tensor([k.angle for k in kps], dtype=torch.float32)  # OpenCV's angle is -ori (kornia) mod 360
+    size = torch.tensor([k.size for k in kps], dtype=torch.float32)  # the keypoint's diameter in px
     order = torch.argsort(resp, descending=True)[:n]
     if binary:
         d = torch.from_numpy(desc)
@@ -110,7 +116,7 @@ def _cv_features(kps, desc, n: int, binary: bool) -> Features:
         d = torch.from_numpy(desc).float()
         d = d / (d.sum(dim=1, keepdim=True) + 1e-7)  # RootSIFT: L1-normalise, sqrt -> unit L2
         d = d.sqrt()
-    return Features(xy[order], d[order], resp[order], ori[order])
+    return Features(xy[order], d[order], resp[order], ori[order], size[order])
 
 
 def _opencv(create: str, binary: bool) -> Callable[..., Callable]:
@@ -132,14 +138,14 @@ def _opencv(create: str, binary: bool) -> Callable[..., Callable]:
 
 def _kornia_sift(n: int, **_) -> Callable:
     from kornia.color import rgb_to_grayscale
-    from kornia.feature import SIFTFeature, get_laf_center, laf_is_filled
+    from kornia.feature import SIFTFeature, get_laf_center, get_laf_scale, laf_is_filled
 
     feat = SIFTFeature(num_features=n, rootsift=True).eval()
 
     def fn(image):
         lafs, resp, desc = feat(rgb_to_grayscale(_rgb_float(image)))
         m = laf_is_filled(lafs)[0]
-        return Features(get_laf_center(lafs)[0][m], desc[0][m], resp[0][m])
+        return Features(get_laf_center(lafs)[0][m], desc[0][m], resp[0][m], scales=get_laf_scale(lafs)[0, :, 0, 0][m])
 
     return fn
 
@@ -235,7 +241,7 @@ def _sobelnet(config: str | None, desnet_precision: str = "fp32", untrained: str
             out = feat.extract(image)
             ori = out.get("orientations")
             return Features(out["keypoints"].float(), out["descriptors"].float(), out["scores"].float(),
-                            None if ori is None else ori.float())
+                            None if ori is None else ori.float(), out["scales"].float())
 
         fn.feature = feat  # the speed benchmark times its networks alone too
         return fn

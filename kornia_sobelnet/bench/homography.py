@@ -33,8 +33,8 @@ from ..metrics import (
     repeatability,
     shared_view,
 )
-from .extractors import Extractor, Features
-from .matching import find_homography, mutual_nn
+from .extractors import Extractor
+from .matching import MATCHERS, find_homography
 
 __all__ = ["SPLITS", "ZOOM_BINS", "zoom_bin", "HomographyPair", "read_sequences", "evaluate_pair", "evaluate_homography",
            "summarize", "THRESHOLDS"]
@@ -108,18 +108,20 @@ class PairResult:
     zoom: float = 1.0  # the pair's scale change at the centre of image 0 (metrics.homography_zoom), >= 1
 
 
-def evaluate_pair(f0, f1, h_01: torch.Tensor, size0, size1) -> dict:
-    """Metrics of one pair from two Features (see the module docstring)."""
+def evaluate_pair(f0, f1, h_01: torch.Tensor, size0, size1, matcher: str = "mnn") -> dict:
+    """Metrics of one pair from two Features (see the module docstring); ``matcher``: a name of
+    :data:`~kornia_sobelnet.bench.matching.MATCHERS` (``mnn``, the protocol of every table unless it says otherwise;
+    ``scale-mnn``: scale-consistent for methods that give keypoint scales)."""
+    match = MATCHERS[matcher]
     m0, m1 = shared_view(f0.keypoints, f1.keypoints, h_01, size0, size1)
     rep, n = repeatability(f0.keypoints[m0], f1.keypoints[m1], h_01, size0, size1, 3.0)
     loc1 = localisation(f0.keypoints[m0], f1.keypoints[m1], h_01, size0, size1)
-    s0 = Features(f0.keypoints[m0], f0.descriptors[m0], f0.scores[m0])
-    s1 = Features(f1.keypoints[m1], f1.descriptors[m1], f1.scores[m1])
-    pairs = mutual_nn(s0, s1)
+    s0, s1 = f0.rows(m0), f1.rows(m1)
+    pairs = match(s0, s1)
     err = match_errors(s0.keypoints, s1.keypoints, pairs, h_01, size1)
     mma = [float((err <= t).float().mean()) if err.numel() else 0.0 for t in THRESHOLDS]
     ms = float((err <= 5.0).sum()) / n if n else 0.0
-    all_pairs = mutual_nn(f0, f1)
+    all_pairs = match(f0, f1)
     h_est = find_homography(f0.keypoints[all_pairs[:, 0]], f1.keypoints[all_pairs[:, 1]])
     h_err = float(corner_error(torch.from_numpy(h_est), h_01.double(), *size0)) if h_est is not None else float("inf")
     ori15 = None
@@ -136,10 +138,11 @@ def equal_count_name(method: str, reference: str) -> str:
 
 
 def evaluate_homography(extractors: list[Extractor], pairs: list[HomographyPair], progress: bool = True,
-                        equal_count: str | None = None) -> list[PairResult]:
+                        equal_count: str | None = None, matcher: str = "mnn") -> list[PairResult]:
     """Every method on every pair. ``equal_count``: the name of one of ``extractors`` (e.g. ``sift``); every other
     method is evaluated a second time with, on each image, only its best-scoring keypoints up to the number that
-    method returned there (rows :func:`equal_count_name`): the comparison at equal keypoint counts."""
+    method returned there (rows :func:`equal_count_name`): the comparison at equal keypoint counts. ``matcher``: see
+    :func:`evaluate_pair`."""
     from tqdm import tqdm
 
     if equal_count is not None:
@@ -168,14 +171,14 @@ def evaluate_homography(extractors: list[Extractor], pairs: list[HomographyPair]
                     feats[p, first] = (f, time.perf_counter() - t0, (img.shape[1], img.shape[0]))
             (f0, t0_, size0), (f1, t1_, size1) = feats[pair.image0, True], feats[pair.image1, False]
             h = torch.from_numpy(pair.H).float()
-            r = evaluate_pair(f0, f1, h, size0, size1)
+            r = evaluate_pair(f0, f1, h, size0, size1, matcher)
             results.append(PairResult(ex.name, pair.sequence, pair.split, f"1-{pair.image1.stem}",
                                       time_s=(t0_ + t1_) / 2, **r))
             if ex.name == equal_count:
                 counts[pair.image0, True], counts[pair.image1, False] = len(f0.keypoints), len(f1.keypoints)
             elif equal_count is not None:
                 r = evaluate_pair(f0.best(counts[pair.image0, True]), f1.best(counts[pair.image1, False]), h,
-                                  size0, size1)
+                                  size0, size1, matcher)
                 results.append(PairResult(equal_count_name(ex.name, equal_count), pair.sequence, pair.split,
                                           f"1-{pair.image1.stem}", time_s=(t0_ + t1_) / 2, **r))
             bar.update(1)

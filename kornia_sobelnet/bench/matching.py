@@ -5,12 +5,14 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from ..matching import SCALE_TOLERANCE, scale_consistent_pairs
 from ..metrics import mutual_nn_pairs
 from ..sfm import descriptor_distances as sfm_distances
 from ..sfm import mutual_ratio_matches
 from .extractors import Features
 
-__all__ = ["descriptor_distances", "mutual_nn", "ratio_mnn", "ransac_homography", "find_homography", "to_np"]
+__all__ = ["descriptor_distances", "mutual_nn", "scale_mnn", "MATCHERS", "ratio_mnn", "ransac_homography",
+           "find_homography", "to_np"]
 
 
 def to_np(x: torch.Tensor) -> np.ndarray:
@@ -26,6 +28,18 @@ def descriptor_distances(f0: Features, f1: Features) -> torch.Tensor:
 def mutual_nn(f0: Features, f1: Features) -> torch.Tensor:
     """Mutual nearest-neighbour matches (K, 2)."""
     return mutual_nn_pairs(descriptor_distances(f0, f1))
+
+
+def scale_mnn(f0: Features, f1: Features, tol: float = SCALE_TOLERANCE) -> torch.Tensor:
+    """Scale-consistent mutual nearest neighbours (K, 2) (:func:`kornia_sobelnet.matching.scale_consistent_pairs`)
+    for methods whose features carry keypoint scales; plain :func:`mutual_nn` for the others."""
+    if f0.scales is None or f1.scales is None:
+        return mutual_nn(f0, f1)
+    return scale_consistent_pairs(descriptor_distances(f0, f1), f0.scales, f1.scales, tol)
+
+
+#: ``bench homography --matcher``: the matcher every method's features go through.
+MATCHERS = {"mnn": mutual_nn, "scale-mnn": scale_mnn}
 
 
 def ratio_mnn(f0: Features, f1: Features, ratio: float = 0.9) -> torch.Tensor:

@@ -334,6 +334,28 @@ def _zoom_table(source: str) -> Table:
                                   "and out alike; quarter-octave bins); \"-\": a bin without pairs.")
 
 
+#: The rows of the scale-consistent matching tables: ours and the peers (methods without keypoint scales, XFeat and
+#: ALIKED, match by plain mutual nearest neighbours there too).
+_SCALE_MNN_ROWS = (*_ZOOM_ROWS[:4], ("OpenCV RootSIFT", "sift"), ("OpenCV ORB", "orb"), *_ZOOM_ROWS[5:])
+
+
+def _scale_mnn_table(mnn: str, scaled: str) -> Table:
+    """Plain against scale-consistent mutual nearest neighbours (``bench homography --matcher scale-mnn``): all
+    pairs, viewpoint pairs and the largest-zoom bin, each from the run of its matcher."""
+    cols = (Col("MNN %MMA@1 / @3 / H@3", "mma1/mma3/h3", source=mnn),
+            Col("scale-consistent %MMA@1 / @3 / H@3", "mma1/mma3/h3"),
+            Col("viewpoint MMA@3, MNN", "mma3", source=mnn, split="v"),
+            Col("viewpoint MMA@3, scale-consistent", "mma3", split="v"),
+            Col("zoom 1.68+ MMA@3, MNN", "mma3", source=mnn, split="zoom_1.68+"),
+            Col("zoom 1.68+ MMA@3, scale-consistent", "mma3", split="zoom_1.68+"))
+    rows = tuple(Row(label, scaled, m, peer=m not in _OURS) for label, m in _SCALE_MNN_ROWS)
+    return Table(rows, cols, note="2048 keypoints, NMS 5 (ours), RANSAC 3 px on the matches of the same matcher. "
+                                  "Scale-consistent: `kornia_sobelnet.matching.scale_consistent_pairs` with "
+                                  "keypoint scales (ours: `extract()[\"scales\"]`; OpenCV: `KeyPoint.size`), "
+                                  "tolerance 0.3 octaves; XFeat and ALIKED give no keypoint scale and are matched "
+                                  "by plain MNN in both columns.")
+
+
 def _lite_descriptor_rows(root: Path) -> tuple[Row, ...]:
     """The ``lite`` DesNet's alternatives and its runs' snapshots (``docs/results/val_lite_ds2_<step>.json``; the
     descriptor-teacher run ``val_lite_sddh_<step>``, the stride-16 DesNet ``val_lite_w16_<step>``)."""
@@ -504,6 +526,8 @@ TABLES: dict[str, Table] = {
                            note="Validation benchmark at the default's settings (`image_scales=(0.75, 0.5)`, 2048 "
                                 "keypoints, NMS 5, score_ratio 0.01), the shipped `lite` SobelNet in every row. "
                                 "Chosen: the highest mean of MMA@1, MMA@3 and H@3."),
+    "scale_mnn_validation": _scale_mnn_table("val_homography{peers}", "val_scale_mnn{peers}"),
+    "scale_mnn_test": _scale_mnn_table("test_homography{peers}", "test_scale_mnn{peers}"),
     "zoom_validation": _zoom_table("val_homography{peers}"),
     "zoom_test": _zoom_table("test_homography{peers}"),
     "lite_descriptor": Table(_lite_descriptor_rows,
