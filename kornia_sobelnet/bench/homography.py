@@ -36,8 +36,8 @@ from ..metrics import (
 from .extractors import Extractor
 from .matching import MATCHERS, find_homography
 
-__all__ = ["SPLITS", "ZOOM_BINS", "zoom_bin", "HomographyPair", "read_sequences", "evaluate_pair", "evaluate_homography",
-           "summarize", "THRESHOLDS"]
+__all__ = ["SPLITS", "ZOOM_BINS", "ZOOM_BIN_NAMES", "zoom_bin", "HomographyPair", "read_sequences", "evaluate_pair",
+           "evaluate_homography", "summarize", "THRESHOLDS"]
 
 THRESHOLDS = list(range(1, 11))
 
@@ -55,6 +55,10 @@ def zoom_bin(zoom: float) -> str:
     i = sum(zoom >= edge for edge in ZOOM_BINS)  # the number of edges at or below the zoom
     lo = (1.0, *ZOOM_BINS)[i]
     return f"zoom_{lo:.3g}+" if i == len(ZOOM_BINS) else f"zoom_{lo:.3g}-{ZOOM_BINS[i]:.3g}"
+
+
+#: The summary names of the zoom bins, in ascending order (``zoom_1-1.19`` ... ``zoom_1.68+``).
+ZOOM_BIN_NAMES: tuple[str, ...] = tuple(zoom_bin(z) for z in (1.0, *ZOOM_BINS))
 
 
 @dataclass
@@ -190,14 +194,13 @@ def summarize(results: list[PairResult]) -> dict[str, dict[str, dict[str, float]
     """method -> split (v / i / r / other / all), then the geometric pairs (all but ``i``) by scale change
     (:func:`zoom_bin`, in ascending order) -> mean metrics (percent) over pairs."""
     out: dict[str, dict[str, dict[str, float]]] = {}
-    bins = [zoom_bin(z) for z in (1.0, *ZOOM_BINS)]
     for method in dict.fromkeys(r.method for r in results):
         rs = [r for r in results if r.method == method]
         out[method] = {}
-        for split in [*SPLITS, "other", "all", *bins]:
+        for split in [*SPLITS, "other", "all", *ZOOM_BIN_NAMES]:
             if split == "all":
                 sub = rs
-            elif split in bins:
+            elif split in ZOOM_BIN_NAMES:
                 sub = [r for r in rs if r.split != "i" and zoom_bin(r.zoom) == split]
             else:
                 sub = [r for r in rs if r.split == split]

@@ -323,11 +323,10 @@ _ZOOM_ROWS = (("**default** (`lite`, `image_scales=(0.75, 0.5)`)", "sobelnet"), 
 def _zoom_table(source: str) -> Table:
     """MMA@1 / @3 of the geometric pairs of ``source`` by scale change (``bench.homography.ZOOM_BINS``), with each
     bin's pair count: where the gap to RootSIFT is."""
-    from .homography import ZOOM_BINS, zoom_bin
+    from .homography import ZOOM_BIN_NAMES
 
-    bins = [zoom_bin(z) for z in (1.0, *ZOOM_BINS)]
     cols = tuple(Col(f"zoom {b.removeprefix('zoom_')}: %MMA@1 / @3 / pairs", "mma1/mma3/pairs", split=b)
-                 for b in bins)
+                 for b in ZOOM_BIN_NAMES)
     rows = tuple(Row(label, source, m, peer=m not in _OURS) for label, m in _ZOOM_ROWS)
     return Table(rows, cols, note="Every pair but the illumination ones (the 2048-keypoint runs above), grouped by "
                                   "the scale change at the centre of the first image (`metrics.homography_zoom`, zooming in "
@@ -336,7 +335,7 @@ def _zoom_table(source: str) -> Table:
 
 #: The rows of the scale-consistent matching tables: ours and the peers (methods without keypoint scales, XFeat and
 #: ALIKED, match by plain mutual nearest neighbours there too).
-_SCALE_MNN_ROWS = (*_ZOOM_ROWS[:4], ("OpenCV RootSIFT", "sift"), ("OpenCV ORB", "orb"), *_ZOOM_ROWS[5:])
+_SCALE_MNN_ROWS = (*_ZOOM_ROWS[:5], ("OpenCV ORB", "orb"), *_ZOOM_ROWS[5:])
 
 
 def _scale_mnn_table(mnn: str, scaled: str) -> Table:
@@ -375,7 +374,8 @@ def _lite_finetune_rows(root: Path) -> tuple[Row, ...]:
     """The ``lite`` DesNet both fine-tuning runs started from, at the default's two scales (``val_lite_ft_start``),
     then the runs' snapshots (``docs/results/val_lite_ftA_<step>.json``: a wider scale change;
     ``val_lite_ftB_<step>``: the same recipe on a fresh data stream)."""
-    shipped = _shipped(root).get("desnet_lite_ft")
+    shipped = _shipped(root).get("desnet_lite_ft_runs", {}).get("shipped")  # "<run>_<step>", None: none shipped
+
     def label(run: str, what: str, st: int) -> str:
         text = f"{what}, step +{st}"
         return f"**{text} (shipped)**" if shipped == f"{run}_{st}" else text
