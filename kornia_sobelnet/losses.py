@@ -26,6 +26,7 @@ One equation, one function; each docstring cites it. Choices where the paper is 
 
 from __future__ import annotations
 
+import math
 from typing import Callable, Sequence
 
 import torch
@@ -50,6 +51,8 @@ __all__ = [
     "multiscale_gaussian_loss",
     "score_distillation_loss",
     "circle_loss",
+    "masked_circle_loss",
+    "cross_level_pairs",
     "similarity_distillation_loss",
     "localisation_loss",
 ]
@@ -274,22 +277,95 @@ def circle_loss(sim: torch.Tensor, m: float = 0.1, gamma: float = 1.0) -> torch.
     :math:`\log\big(1 + \sum_n e^{\gamma \alpha_n (s_n - \Delta_n)} \, e^{-\gamma \alpha_p (s_p - \Delta_p)}\big)`,
     :math:`\alpha_p = [1 + m - s_p]_+`, :math:`\alpha_n = [s_n + m]_+` (treated as constants, as in the authors'
     code), :math:`\Delta_p = 1 - m`, :math:`\Delta_n = m`. Returns the mean over the 2N anchors.
-    The paper uses ``m = 0.1``, ``gamma = 1`` (Sec. III.D).
+    The paper uses ``m = 0.1``, ``gamma = 1`` (Sec. III.D). The formula itself: :func:`masked_circle_loss`.
     """
     if sim.dim() != 2 or sim.shape[0] != sim.shape[1]:
         raise ValueError(f"circle_loss needs a square (N, N) similarity matrix, got {tuple(sim.shape)}")
-    n = sim.shape[0]
-    eye = torch.eye(n, dtype=torch.bool, device=sim.device)
+    return masked_circle_loss(sim, torch.eye(sim.shape[0], dtype=torch.bool, device=sim.device), m=m, gamma=gamma)
+
+
+def masked_circle_loss(sim: torch.Tensor, positive: torch.Tensor, ignore: torch.Tensor | None = None,
+                       m: float = 0.1, gamma: float = 1.0) -> torch.Tensor:
+    r"""The circle loss of :func:`circle_loss` (Sec. III.D) on an (R, C) similarity matrix with the positives where
+    ``positive`` (R, C) is true, at most one per row and per column. Every row and every column that holds a
+    positive is an anchor; its negatives are the entries of its row / column that are neither positive nor in
+    ``ignore`` (R, C) (pairs that are neither: e.g. one point described at two scales). Returns the mean over the
+    anchors (0 when there is none). :func:`circle_loss` is the square case with the diagonal as positives.
+
+    Shape:
+        - sim, positive, ignore: :math:`(R, C)`
+        - Output: scalar
+
+    Example:
+        >>> sim = torch.tensor([[0.9, 0.1, 0.8], [0.2, 0.95, 0.0]])
+        >>> pos = torch.tensor([[True, False, False], [False, True, False]])
+        >>> ign = torch.tensor([[False, False, True], [False, False, False]])  # (0, 2): the same point elsewhere
+        >>> bool(masked_circle_loss(sim, pos, ign) < masked_circle_loss(sim, pos))
+        True
+    """
+    if sim.dim() != 2 or positive.shape != sim.shape or (ignore is not None and ignore.shape != sim.shape):
+        raise ValueError(f"masked_circle_loss needs (R, C) similarities and masks of the same shape, got "
+                         f"{tuple(sim.shape)}, {tuple(positive.shape)}"
+                         + ("" if ignore is None else f", {tuple(ignore.shape)}"))
+    positive = positive.bool()
+    if bool((positive.sum(0) > 1).any()) or bool((positive.sum(1) > 1).any()):
+        raise ValueError("masked_circle_loss: at most one positive per row and per column")
+    excluded = positive if ignore is None else positive | ignore.bool()
     losses = []
-    for s in (sim, sim.t()):
-        sp = s.diagonal()
+    for s, pos, exc in ((sim, positive, excluded), (sim.t(), positive.t(), excluded.t())):
+        anchor = pos.any(1)
+        if not bool(anchor.any()):
+            continue
+        s, pos, exc = s[anchor], pos[anchor], exc[anchor]
+        sp = (s * pos).sum(1)
         ap = (1 + m - sp.detach()).clamp_min(0)
         an = (s.detach() + m).clamp_min(0)
-        logit_p = -gamma * ap * (sp - (1 - m))  # (N,)
-        logit_n = gamma * an * (s - m)  # (N, N), diagonal excluded below
-        logit_n = logit_n.masked_fill(eye, float("-inf"))
-        losses.append(F.softplus(torch.logsumexp(logit_n, dim=1) + logit_p))
+        logit_p = -gamma * ap * (sp - (1 - m))
+        logit_n = (gamma * an * (s - m)).masked_fill(exc, float("-inf"))
+        has_neg = ~exc.all(1)  # an anchor without negatives has no loss (logsumexp of nothing)
+        lse = torch.where(has_neg[:, None], logit_n, torch.zeros_like(logit_n)).logsumexp(1)
+        losses.append(torch.where(has_neg, F.softplus(lse + logit_p), torch.zeros_like(sp)))
+    if not losses:
+        return sim.sum() * 0.0
     return torch.cat(losses).mean()
+
+
+def cross_level_pairs(local_scale: torch.Tensor, ratio: float) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""Positives and ignored pairs of :func:`masked_circle_loss` for N points seen in two views at two image scales
+    each (not in the paper: the multi-scale feature's levels, 1 and ``ratio`` < 1), rows ``[view 0 at 1; view 0 at
+    ratio]``, columns ``[view 1 at 1; view 1 at ratio]``, point ``i`` at row / column ``i`` and ``N + i``.
+
+    Point ``i`` appears ``local_scale[i]`` times as large in view 1 (:func:`~kornia_sobelnet.metrics.
+    homography_local_scale`); the level pair ``(a, b)`` sees it at the size ratio ``s * ratio^b / ratio^a``. The
+    pairs of levels whose ratio is nearest to 1 (in log) are its positives, as mutual nearest neighbours should
+    pair it at inference; its other level pairs are ignored (the same point, at a scale the feature would not
+    match it at), and every pair of two different points is a negative, the other level's included.
+
+    Shape:
+        - local_scale: :math:`(N,)`
+        - Output: ``positive``, ``ignore``: :math:`(2N, 2N)` bool
+
+    Example:
+        >>> pos, ign = cross_level_pairs(torch.tensor([1.0, 1.6]), 2 / 3)
+        >>> pos.nonzero().tolist()  # point 0: same levels; point 1 (1.6x larger in view 1): view 1's coarser level
+        [[0, 0], [1, 3], [2, 2]]
+    """
+    if not 0.0 < ratio < 1.0:
+        raise ValueError(f"cross_level_pairs: ratio must be in (0, 1), got {ratio}")
+    if local_scale.dim() != 1 or not bool((local_scale > 0).all()):
+        raise ValueError(f"cross_level_pairs: local_scale must be (N,) positive, got shape {tuple(local_scale.shape)}")
+    n = local_scale.shape[0]
+    log_s, log_r = local_scale.double().log(), math.log(ratio)
+    combos = [(a, b) for a in (0, 1) for b in (0, 1)]
+    cost = torch.stack([(log_s + (b - a) * log_r).abs() for a, b in combos], 1)  # (N, 4)
+    best = cost <= cost.min(1, keepdim=True).values + 1e-9
+    positive = torch.zeros(2 * n, 2 * n, dtype=torch.bool, device=local_scale.device)
+    same = torch.zeros_like(positive)
+    idx = torch.arange(n, device=local_scale.device)
+    for k, (a, b) in enumerate(combos):
+        positive[a * n + idx, b * n + idx] = best[:, k]
+        same[a * n + idx, b * n + idx] = True
+    return positive, same & ~positive
 
 
 def similarity_distillation_loss(student: torch.Tensor, teacher: torch.Tensor, temperature: float = 0.1

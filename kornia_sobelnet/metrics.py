@@ -18,6 +18,7 @@ __all__ = [
     "orientation_agreement",
     "match_errors",
     "corner_error",
+    "homography_local_scale",
     "homography_zoom",
 ]
 
@@ -134,19 +135,30 @@ def corner_error(h_est: torch.Tensor, h_gt: torch.Tensor, w: int, h: int) -> tor
     return (warp_points(h_est.double(), c) - warp_points(h_gt.double(), c)).norm(dim=1).mean()
 
 
+def homography_local_scale(h_01: torch.Tensor, pts: torch.Tensor) -> torch.Tensor:
+    r"""The local scale change :math:`s = \sqrt{|\det J|}` of ``h_01`` at each point ``pts`` (N, 2) of image 0
+    (:math:`J` its Jacobian there, central differences over one pixel): a structure of image 0 at a point is ``s``
+    times as large in image 1. float64 (N,).
+
+    Example:
+        >>> homography_local_scale(torch.diag(torch.tensor([2.0, 2.0, 1.0])), torch.tensor([[10.0, 20.0]]))
+        tensor([2.], dtype=torch.float64)
+    """
+    c = pts.double().reshape(-1, 1, 2)
+    steps = c.new_tensor([[0.5, 0.0], [-0.5, 0.0], [0.0, 0.5], [0.0, -0.5]])
+    q = warp_points(h_01.double(), (c + steps).reshape(-1, 2)).reshape(-1, 4, 2)
+    jac = torch.stack([q[:, 0] - q[:, 1], q[:, 2] - q[:, 3]], dim=-1)  # columns: d/dx, d/dy
+    return jac.det().abs().sqrt()
+
+
 def homography_zoom(h_01: torch.Tensor, w: int, h: int) -> float:
     r"""The scale change of a pair at the centre of image 0, as a factor :math:`\geq 1` (zooming in and out alike):
-    :math:`\max(s, 1/s)` with :math:`s = \sqrt{|\det J|}`, :math:`J` the Jacobian of ``h_01`` at the centre of the
-    ``w x h`` image 0 (central differences over one pixel).
+    :math:`\max(s, 1/s)` with :math:`s` the :func:`homography_local_scale` at the centre of the ``w x h`` image 0.
 
     Example:
         >>> homography_zoom(torch.diag(torch.tensor([0.5, 0.5, 1.0])), 640, 480)
         2.0
     """
-    c = torch.tensor([[(w - 1) / 2, (h - 1) / 2]], dtype=torch.float64)
-    steps = torch.tensor([[0.5, 0.0], [-0.5, 0.0], [0.0, 0.5], [0.0, -0.5]], dtype=torch.float64)
-    q = warp_points(h_01.double(), c + steps)
-    jac = torch.stack([q[0] - q[1], q[2] - q[3]], dim=1)  # columns: d/dx, d/dy
-    s = float(jac.det().abs().sqrt())
+    s = float(homography_local_scale(h_01, torch.tensor([[(w - 1) / 2, (h - 1) / 2]]))[0])
     return max(s, 1.0 / s) if s > 0 else float("inf")
 

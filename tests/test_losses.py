@@ -5,6 +5,8 @@ import torch
 
 from kornia_sobelnet.losses import (
     circle_loss,
+    cross_level_pairs,
+    masked_circle_loss,
     score_distillation_loss,
     corner_point_map,
     cross_view_gaussian_loss,
@@ -170,6 +172,93 @@ class TestCircleLoss:
         circle_loss(sim).backward()
         assert bool(torch.isfinite(sim.grad).all())
         assert float(circle_loss(torch.ones(1, 1))) == 0.0
+
+
+class TestMaskedCircleLoss:
+    def test_the_diagonal_with_nothing_ignored_is_circle_loss(self):
+        f0 = torch.nn.functional.normalize(torch.randn(30, 16), dim=1)
+        f1 = torch.nn.functional.normalize(f0 + 0.5 * torch.randn(30, 16), dim=1)
+        sim = (f0 @ f1.T).double()
+        eye = torch.eye(30, dtype=torch.bool)
+        assert math.isclose(float(masked_circle_loss(sim, eye)), _circle_reference(sim, 0.1, 1.0), rel_tol=1e-9)
+
+    def test_positives_off_the_diagonal_and_rectangular(self):
+        # the same pairs with the columns permuted: the square case's loss
+        f0 = torch.nn.functional.normalize(torch.randn(6, 8), dim=1)
+        f1 = torch.nn.functional.normalize(f0 + 0.3 * torch.randn(6, 8), dim=1)
+        perm = torch.tensor([3, 0, 5, 1, 4, 2])
+        sim = f0 @ f1[perm].T
+        pos = torch.zeros(6, 6, dtype=torch.bool)
+        pos[perm, torch.arange(6)] = True
+        torch.testing.assert_close(masked_circle_loss(sim, pos), circle_loss(f0 @ f1.T))
+        # two more columns without a positive: negatives of every row, anchors of nothing (the formula by hand)
+        extra = torch.cat([sim, torch.rand(6, 2)], 1).double()
+        mask = torch.cat([pos, torch.zeros(6, 2, dtype=torch.bool)], 1)
+        m, out = 0.1, []
+        for s_, p_ in ((extra, mask), (extra.T, mask.T)):
+            for row, prow in zip(s_.tolist(), p_.tolist()):
+                if not any(prow):
+                    continue
+                sp = row[prow.index(True)]
+                acc = sum(math.exp(max(v + m, 0) * (v - m)) for v, q in zip(row, prow) if not q)
+                out.append(math.log(1 + acc * math.exp(-max(1 + m - sp, 0) * (sp - (1 - m)))))
+        assert len(out) == 12
+        assert math.isclose(float(masked_circle_loss(extra, mask)), sum(out) / len(out), rel_tol=1e-9)
+
+    def test_an_ignored_pair_is_no_negative(self):
+        sim = torch.tensor([[0.9, 0.2, 0.85], [0.1, 0.9, 0.0]])
+        pos = torch.tensor([[True, False, False], [False, True, False]])
+        ign = torch.zeros_like(pos)
+        ign[0, 2] = True  # the near-positive (0, 2) would be a hard negative
+        assert float(masked_circle_loss(sim, pos, ign)) < float(masked_circle_loss(sim, pos))
+        # ignoring every entry of column 2 (which holds no positive, so it is no anchor) equals dropping it
+        ign[1, 2] = True
+        torch.testing.assert_close(masked_circle_loss(sim, pos, ign), masked_circle_loss(sim[:, :2], pos[:, :2]))
+
+    def test_gradient_no_anchor_and_errors(self):
+        sim = torch.rand(4, 6, requires_grad=True)
+        pos = torch.zeros(4, 6, dtype=torch.bool)
+        pos[0, 1] = pos[2, 5] = True
+        masked_circle_loss(sim, pos).backward()
+        assert bool(torch.isfinite(sim.grad).all()) and float(sim.grad.abs().sum()) > 0
+        assert float(masked_circle_loss(torch.rand(3, 3), torch.zeros(3, 3, dtype=torch.bool))) == 0.0
+        only = torch.ones(1, 1, dtype=torch.bool)  # a positive with no negative: no loss, no NaN
+        assert float(masked_circle_loss(torch.rand(1, 1), only)) == 0.0
+        with pytest.raises(ValueError, match="at most one positive"):
+            masked_circle_loss(torch.rand(2, 2), torch.ones(2, 2, dtype=torch.bool))
+        with pytest.raises(ValueError, match="same shape"):
+            masked_circle_loss(torch.rand(2, 3), torch.zeros(2, 2, dtype=torch.bool))
+
+
+class TestCrossLevelPairs:
+    def test_each_point_is_positive_at_its_nearest_level_pair(self):
+        r = 2 / 3
+        scale = torch.tensor([1.0, 1.6, 1 / 1.6, 1.2, 2.3])
+        pos, ign = cross_level_pairs(scale, r)
+        n = 5
+        # rows [view 0 at 1; view 0 at r], columns [view 1 at 1; view 1 at r]
+        assert pos[0, 0] and pos[n, n] and pos[0].sum() == 1 and pos[n].sum() == 1  # no scale change: same levels
+        assert pos[1, n + 1] and pos[1].sum() == 1 and not pos[n + 1].any()  # 1.6x larger in view 1: its level r
+        assert pos[n + 2, 2] and not pos[2].any()  # 1.6x smaller: view 0's level r with view 1's full level
+        assert pos[3, 3] and pos[n + 3, n + 3]  # 1.2x: |log 1.2| < |log 0.8|, the same levels
+        assert pos[4, n + 4]  # 2.3x: the coarser level is nearest (2.3 * 2/3 = 1.53)
+        # ignored: exactly the same point's other level pairs; every pair of two points is a negative
+        for i in range(n):
+            cells = [(a * n + i, b * n + i) for a in (0, 1) for b in (0, 1)]
+            assert all(bool(pos[c]) != bool(ign[c]) for c in cells)
+        other = ~torch.eye(n, dtype=torch.bool).repeat(2, 2)
+        assert not (pos | ign)[other].any()
+        # usable by the loss: at most one positive per row and column
+        assert pos.sum(0).max() <= 1 and pos.sum(1).max() <= 1
+        sim = torch.nn.functional.normalize(torch.randn(2 * n, 8), dim=1) @ torch.nn.functional.normalize(
+            torch.randn(2 * n, 8), dim=1).T
+        assert torch.isfinite(masked_circle_loss(sim, pos, ign))
+
+    def test_errors_name_the_problem(self):
+        with pytest.raises(ValueError, match="ratio must be in"):
+            cross_level_pairs(torch.ones(3), 1.5)
+        with pytest.raises(ValueError, match="positive"):
+            cross_level_pairs(torch.tensor([1.0, 0.0]), 0.5)
 
 
 class TestScoreDistillation:

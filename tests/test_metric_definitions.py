@@ -17,7 +17,7 @@ from kornia_sobelnet.bench.multiview import (
     select_pose,
     summarize_multiview,
 )
-from kornia_sobelnet.metrics import corner_error, homography_zoom, localisation, repeatability
+from kornia_sobelnet.metrics import corner_error, homography_local_scale, homography_zoom, localisation, repeatability
 
 SIZE = (200, 100)  # (W, H) of both images
 H_SHIFT = torch.tensor([[1.0, 0.0, 5.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])  # x1 = x0 + 5
@@ -82,6 +82,21 @@ def test_summary_averages_pairs():
     s = summarize(rs)["m"]
     assert s["all"]["mma3"] == pytest.approx(75.0) and s["all"]["rep"] == pytest.approx(30.0)
     assert s["all"]["ms"] == pytest.approx(20.0) and s["i"]["mma3"] == pytest.approx(50.0)
+
+
+def test_local_scale_of_a_homography_at_each_point():
+    # an affine map has one scale everywhere; under perspective it changes across the image, and is the Jacobian's
+    # by hand: for x1 = x0 / (1 + a x0) (y alike), d x1 / d x0 = 1 / (1 + a x0)^2 at y0 = 0
+    pts = torch.tensor([[0.0, 0.0], [100.0, 0.0], [300.0, 0.0]])
+    aff = torch.tensor([[1.2, 0.3, 5.0], [-0.3, 1.2, 2.0], [0.0, 0.0, 1.0]])
+    torch.testing.assert_close(homography_local_scale(aff, pts), torch.full((3,), (1.2**2 + 0.3**2) ** 0.5,
+                                                                             dtype=torch.float64))
+    a = 1e-3
+    persp = torch.tensor([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [a, 0.0, 1.0]])
+    # det J = (1 / (1 + a x)^2) * (1 / (1 + a x)) at y = 0
+    expected = torch.tensor([(1 + a * x) ** -1.5 for x in (0.0, 100.0, 300.0)], dtype=torch.float64)
+    torch.testing.assert_close(homography_local_scale(persp, pts), expected, rtol=1e-6, atol=1e-9)
+    assert homography_local_scale(aff, torch.zeros(0, 2)).shape == (0,)
 
 
 def test_zoom_is_the_scale_change_at_the_centre_either_way():

@@ -116,3 +116,30 @@ def test_shipped_fast_desnet_never_trained_on_a_validation_photo():
     trained = set(read_file_list(RESULTS / "desnet_fast_train_files.txt", SHARED_TRAIN))
     train, held = split_files(list_images(SHARED_TRAIN), SHARED_TRAIN, 0.05)
     assert trained == set(train) and not trained & set(held)
+
+
+def test_shipped_lite_desnet_is_the_recorded_fine_tune_snapshot():
+    """shipped.json names the fine-tune snapshot of the default's DesNet (``<run>_<step>``); the packaged file is that
+    step, and that snapshot was measured on validation and compared pair by pair with the start (bench paired)."""
+    import json
+
+    from kornia_sobelnet.weights import load_weights
+
+    ft = json.loads((RESULTS / "shipped.json").read_text())["desnet_lite_ft_runs"]
+    run, step = ft["shipped"].rsplit("_", 1)
+    assert load_weights("desnet_lite")["step"] == int(step)
+    assert (RESULTS / f"val_lite_{run}_{step}.json").is_file()
+    paired = json.loads((RESULTS / "paired_lite_ft.json").read_text())["summary"]
+    assert f"{run}_{step}" in paired and paired[f"{run}_{step}"]["all"]["mma3"]["lo"] > 0  # the shipping rule's test
+
+
+@pytest.mark.skipif(not SHARED_TRAIN.is_dir(), reason="../shared/data/train is not here")
+def test_shipped_lite_desnet_fine_tune_never_trained_on_a_validation_photo():
+    """The fine-tune run's train_files.txt (committed) against the collection's held-out split: disjoint, and the
+    whole training split."""
+    from kornia_sobelnet.data.dataset import list_images
+    from kornia_sobelnet.data.split import read_file_list, split_files
+
+    trained = set(read_file_list(RESULTS / "desnet_lite_ftC_train_files.txt", SHARED_TRAIN))
+    train, held = split_files(list_images(SHARED_TRAIN), SHARED_TRAIN, 0.05)
+    assert trained == set(train) and not trained & set(held)

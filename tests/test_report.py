@@ -114,3 +114,55 @@ def test_each_source_line_names_the_defaults_image_scales():
     assert _default_scales({**ours, "meta": {"command": "bench homography X"}}) == "1"
     assert _default_scales({"rows": [{"method": "sobelnet"}], "meta": {}}) == "1"
     assert _default_scales({"summary": {"sobelnet-paper": {}, "sift": {}}, "meta": {}}) is None
+
+
+def _homography_json(path: Path, rows: list[tuple[str, float, float, float]], method: str = "sobelnet") -> Path:
+    """A bench homography --out JSON with per-pair rows (sequence, mma@1, mma@3, corner error)."""
+    pairs = [{"method": method, "sequence": seq, "pair": "1-2", "mma": [m1, 0.0, m3] + [1.0] * 7, "h_error": err}
+             for seq, m1, m3, err in rows]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"meta": {}, "summary": {}, "pairs": pairs, "skipped": {}}))
+    return path
+
+
+def test_paired_differences_and_their_intervals(tmp_path):
+    from kornia_sobelnet.bench.paired import paired_differences, read_pairs
+
+    base_rows = [(f"s{i}", 0.5, 0.7, 2.0 if i % 2 else 4.0) for i in range(8)]
+    base = read_pairs(_homography_json(tmp_path / "base.json", base_rows), "sobelnet")
+    same = paired_differences(base, base)
+    assert all(v == {"mean": 0.0, "lo": 0.0, "hi": 0.0} for v in same.values())
+    # every pair 10 points better at 1 px, H@3 gained on one of the four pairs that missed it: the MMA@1 difference
+    # is exact (no spread), H@3's interval holds its mean and spans the resampling of one winning pair in eight
+    better = [(s, m1 + 0.1, m3, 2.5 if s == "s0" else e) for s, m1, m3, e in base_rows]
+    diff = paired_differences(base, read_pairs(_homography_json(tmp_path / "b.json", better), "sobelnet"))
+    assert diff["mma1"]["mean"] == pytest.approx(10.0) and diff["mma1"]["lo"] == pytest.approx(10.0)
+    assert diff["mma3"] == {"mean": 0.0, "lo": 0.0, "hi": 0.0}
+    assert diff["h3"]["mean"] == pytest.approx(12.5) and diff["h3"]["lo"] == 0.0 < diff["h3"]["hi"]
+    assert diff["mean3"]["mean"] == pytest.approx((10.0 + 12.5) / 3)
+    # pairs must be the same ones, and the rows must be there
+    with pytest.raises(ValueError, match="same pairs: 1 only in the base"):
+        paired_differences(base, read_pairs(_homography_json(tmp_path / "c.json", base_rows[1:]), "sobelnet"))
+    with pytest.raises(ValueError, match="no rows of method 'sift'"):
+        read_pairs(tmp_path / "base.json", "sift")
+    (tmp_path / "summary.json").write_text(json.dumps({"meta": {}, "summary": {}}))
+    with pytest.raises(ValueError, match="no per-pair rows"):
+        read_pairs(tmp_path / "summary.json", "sobelnet")
+
+
+def test_bench_paired_writes_a_table_the_report_reads(tmp_path, capsys):
+    from kornia_sobelnet.bench.report import Col, Row, Table, _Ctx, render
+
+    rows = [(f"s{i}", 0.5, 0.7, 2.0) for i in range(6)]
+    base = _homography_json(tmp_path / "start" / "homography.json", rows)
+    other = _homography_json(tmp_path / "snap_100" / "homography.json", [(s, a + 0.02, b, e) for s, a, b, e in rows])
+    out = tmp_path / "docs" / "results" / "paired.json"
+    assert main(["bench", "paired", str(base), str(other), f"named={other}", "--out", str(out)]) in (None, 0)
+    printed = capsys.readouterr().out
+    assert "| snap_100 | +2.00 [+2.00, +2.00] |" in printed and "| named |" in printed
+    data = json.loads(out.read_text())
+    assert list(data["summary"]) == ["snap_100", "named"] and data["summary"]["named"]["all"]["pairs"] == 6
+    assert data["meta"]["command"].startswith("kornia-sobelnet bench paired")
+    table = Table((Row("a snapshot", "paired", "snap_100"),), (Col("MMA@1 diff", "mma1"), Col("pairs", "pairs")),
+                  precision_col=False)
+    assert "| a snapshot | +2.00 [+2.00, +2.00] | 6 |" in render(table, _Ctx(tmp_path))

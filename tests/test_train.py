@@ -337,6 +337,49 @@ def test_descriptor_without_teacher_is_the_pure_circle_recipe(tmp_path):
         type(model)(model.net, cfg.model.optimizer, teacher="superpoint")
 
 
+def test_cross_level_descriptor_loss_trains_on_both_levels(tmp_path, monkeypatch):
+    """model.cross_level: both views are also described at the coarser level, and the loss is the masked circle
+    loss over the two levels of both (losses.cross_level_pairs) instead of the one-level circle loss."""
+    from kornia_sobelnet import losses
+    from kornia_sobelnet.training import modules
+
+    base = ["stage=descriptor", f"paths.output_dir={tmp_path}", "data.crop=[64,64]", "data.val_pairs=2",
+            "data.transform.scale=[1.5,1.7]"]
+    model, batch = _model_and_batch([*base, "model.cross_level=0.6667"])
+    assert model.cross_level == pytest.approx(0.6667)
+    seen = []
+
+    def spy(sim, pos, ign, **kw):
+        seen.append((tuple(sim.shape), int(pos.sum()), int(ign.sum())))
+        return losses.masked_circle_loss(sim, pos, ign, **kw)
+
+    monkeypatch.setattr(modules, "masked_circle_loss", spy)
+    loss = model.training_step(batch, 0)
+    assert torch.isfinite(loss) and loss.requires_grad
+    loss.backward()
+    assert all(torch.isfinite(p.grad).all() for p in model.net.parameters() if p.grad is not None)
+    assert seen and all(r == c and r % 2 == 0 for (r, c), _, _ in seen)  # (2N, 2N): N points at two levels
+    # scale change 1.5-1.7: every point has one positive, (view 0 full, view 1 coarse), and 3 ignored level pairs
+    assert all(p == r // 2 and i == 3 * r // 2 for (r, _), p, i in seen), seen
+    # validation also logs the MMA of both levels' keypoints matched together; val/mma3 stays one level
+    logged = {}
+    monkeypatch.setattr(model, "log", lambda name, value, **kw: logged.__setitem__(name, float(value)))
+    model.eval()
+    with torch.no_grad():
+        model.validation_step(batch, 0)
+    assert set(logged) == {"val/loss", "val/mma3", "val/mma3_levels"}
+    assert 0.0 <= logged["val/mma3_levels"] <= 1.0 and 0.0 <= logged["val/mma3"] <= 1.0
+    plain, _ = _model_and_batch(base)
+    assert plain.cross_level is None
+    logged.clear()
+    monkeypatch.setattr(plain, "log", lambda name, value, **kw: logged.__setitem__(name, float(value)))
+    with torch.no_grad():
+        plain.eval().validation_step(batch, 0)
+    assert set(logged) == {"val/loss", "val/mma3"}
+    with pytest.raises(ValueError, match="cross_level must be"):
+        type(model)(model.net, model.optimizer_factory, cross_level=1.5)
+
+
 def test_resume_from_a_foreign_last_checkpoint_replaces_it(tmp_path):
     """A last.ckpt without this callback's state (an older version's, or copied in) is resumed from and then
     replaced: no last-v1.ckpt that the next resume would miss (seen on a real run)."""

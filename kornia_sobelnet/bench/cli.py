@@ -405,6 +405,29 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_paired(args) -> None:
+    from .paired import METRICS, paired_differences, read_pairs
+
+    base = read_pairs(args.base, args.method)
+    summary = {}
+    for spec in args.others:
+        name, _, path = spec.rpartition("=")
+        name = name or Path(path).parent.name
+        diff = paired_differences(base, read_pairs(path, args.method), args.rounds, args.seed)
+        summary[name] = {"all": {"pairs": len(base), **diff}}
+    header = ["run", *(f"{k} diff [95 % interval]" for k in (*METRICS, "mean3")), "pairs"]
+    rows = [[name, *(f"{s['all'][k]['mean']:+.2f} [{s['all'][k]['lo']:+.2f}, {s['all'][k]['hi']:+.2f}]"
+                     for k in (*METRICS, "mean3")), s["all"]["pairs"]] for name, s in summary.items()]
+    print(f"# bench paired | {args.method}, each run minus {args.base}, pairs resampled {args.rounds} times")
+    print(markdown_table(header, rows))
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    meta = {"command": args.command, "date": time.strftime("%Y-%m-%d"), "version": __version__, "base": args.base,
+            "method": args.method, "rounds": args.rounds, "seed": args.seed}
+    out.write_text(json.dumps({"meta": meta, "summary": summary}, indent=1) + "\n")  # the runs in their order
+    print(f"wrote {out}")
+
+
 def cmd_plot_log(args) -> None:
     require_extra("matplotlib", "bench", "plot-log")
     from .plots import plot_training_log
@@ -510,6 +533,17 @@ def add_bench_parser(sub) -> None:
     p.add_argument("--name", default=None, help="with --import: the results file's name")
     p.add_argument("--check", action="store_true", help="change nothing; exit 1 if a table differs from its JSON")
     p.set_defaults(func=cmd_report)
+
+    p = bench.add_parser("paired", help="paired differences of bench homography runs on the same pairs, with "
+                                        "bootstrap intervals (is a difference more than the pairs' noise?)")
+    p.add_argument("base", help="the reference run's homography.json (bench homography --out)")
+    p.add_argument("others", nargs="+", metavar="[NAME=]JSON", help="runs to compare with it (NAME: the row's name; "
+                   "default: the JSON's folder name)")
+    p.add_argument("--method", default="sobelnet", help="the method whose rows are compared (default: sobelnet)")
+    p.add_argument("--rounds", type=int, default=2000, help="bootstrap resamplings of the pairs")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="bench_out/paired.json", help="JSON of the differences (meta + summary)")
+    p.set_defaults(func=cmd_paired)
 
     p = bench.add_parser("multiview", help="scenes with cameras.json: pose AUC, F recall, inliers")
     p.add_argument("root")

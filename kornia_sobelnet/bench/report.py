@@ -85,6 +85,8 @@ def _value(data: dict, method: str, split: str, key: str) -> str:
         v = hits[0].get(k) if hits else None
     if v is None:
         return "-"
+    if isinstance(v, dict):  # a paired difference (bench paired): mean [interval]
+        return f"{v['mean']:+.2f} [{v['lo']:+.2f}, {v['hi']:+.2f}]"
     if isinstance(v, int) and not isinstance(v, bool):
         return str(v)
     if key.endswith(("ratio_to_sift", "gmacs")):
@@ -299,7 +301,7 @@ _SPEED_ROWS = (("**default** (`lite`, thread policy)", "sobelnet"), ("`fast` con
                ("OpenCV RootSIFT", "sift"), ("OpenCV ORB", "orb"), ("XFeat", "xfeat"))
 #: The candidate ``image_scales`` of the ``lite`` default: (label, validation source and method, tag of its two speed
 #: runs, ``speed_scales_<tag>_<a|b>``, where the method is ``sobelnet`` with ``--image-scales``).
-_SCALE_SETS = (("`(1.0,)` (the default to 0.6.3)", "val_homography", "sobelnet-one-scale", "1"),
+_SCALE_SETS = (("`(1.0,)` (the default to 0.6.3)", "val_homography_065", "sobelnet-one-scale", "1"),
                ("`(0.7071, 0.5)` (`sobelnet-ms-budget`)", "val_lite_msb", "sobelnet-ms-budget", "0.7071_0.5"),
                ("**`(0.75, 0.5)` (default)**", "val_scales_0.75_0.5", "sobelnet", "0.75_0.5"),
                *((f"`({a}, {b})`", f"val_scales_{a}_{b}", "sobelnet", f"{a}_{b}")
@@ -362,7 +364,7 @@ def _lite_descriptor_rows(root: Path) -> tuple[Row, ...]:
     return (Row("0.5.0's `fast` DesNet (every 3x3 layer whole)", "val_lite_s2d2_tfast_900", "sobelnet"),
             Row("`fast` with a 1x1 last layer, step 750", "val_lite_desnet_1x1_750", "sobelnet"),
             Row("four 3x3 layers factored, step 500", "val_lite_ds4_500", "sobelnet")) + tuple(
-        Row(f"**`lite`, step {st} (shipped)**" if st == shipped else f"`lite`, step {st}", f"val_lite_ds2_{st}",
+        Row(f"**`lite`, step {st} (shipped 0.6.1-0.6.5)**" if st == shipped else f"`lite`, step {st}", f"val_lite_ds2_{st}",
             "sobelnet") for st in _steps(root, "val_lite_ds2_")) + tuple(
         Row(f"`lite` step 3000 + ALIKED-n16's descriptors as the teacher (`aliked-n16-sddh`, weight 0.3), step +{st}",
             f"val_lite_sddh_{st}", "sobelnet") for st in _steps(root, "val_lite_sddh_")) + tuple(
@@ -373,19 +375,40 @@ def _lite_descriptor_rows(root: Path) -> tuple[Row, ...]:
 def _lite_finetune_rows(root: Path) -> tuple[Row, ...]:
     """The ``lite`` DesNet both fine-tuning runs started from, at the default's two scales (``val_lite_ft_start``),
     then the runs' snapshots (``docs/results/val_lite_ftA_<step>.json``: a wider scale change;
-    ``val_lite_ftB_<step>``: the same recipe on a fresh data stream)."""
+    ``val_lite_ftB_<step>``: the same recipe on a fresh data stream; ``val_lite_ftC_<step>``: ``ftA`` with the
+    cross-level circle loss)."""
     shipped = _shipped(root).get("desnet_lite_ft_runs", {}).get("shipped")  # "<run>_<step>", None: none shipped
 
     def label(run: str, what: str, st: int) -> str:
         text = f"{what}, step +{st}"
         return f"**{text} (shipped)**" if shipped == f"{run}_{st}" else text
 
-    return ((Row("`desnet_lite.pth` of 0.6.1-0.6.4 (step 4500 of its run), the start of both runs",
+    return ((Row("`desnet_lite.pth` of 0.6.1-0.6.5 (step 4500 of its run), the start of the three runs",
                  "val_lite_ft_start", "sobelnet"),)
             + tuple(Row(label("ftA", "scale change 0.5-2.0 (`data.transform.scale=[0.5,2.0]`)", st),
                         f"val_lite_ftA_{st}", "sobelnet") for st in _steps(root, "val_lite_ftA_"))
             + tuple(Row(label("ftB", "the same recipe, a fresh data stream (`seed=1`)", st), f"val_lite_ftB_{st}",
-                        "sobelnet") for st in _steps(root, "val_lite_ftB_")))
+                        "sobelnet") for st in _steps(root, "val_lite_ftB_"))
+            + tuple(Row(label("ftC", "scale change 0.5-2.0 + the cross-level circle loss (`model.cross_level=0.6667`)",
+                              st), f"val_lite_ftC_{st}", "sobelnet") for st in _steps(root, "val_lite_ftC_")))
+
+
+_FT_RUNS = {"ftA": "scale change 0.5-2.0", "ftB": "the same recipe, a fresh data stream",
+            "ftC": "scale change 0.5-2.0 + the cross-level circle loss"}
+
+
+def _paired_rows(source: str, against: str) -> Callable[[Path], tuple[Row, ...]]:
+    """The rows of a ``bench paired`` result file (``docs/results/<source>.json``), one per compared snapshot
+    (``<run>_<step>``), in the file's order."""
+    def rows(root: Path) -> tuple[Row, ...]:
+        names = json.loads((root / "docs" / "results" / f"{source}.json").read_text())["summary"]
+        return tuple(Row(f"{_FT_RUNS.get(n.split('_')[0], n)}, step +{n.rsplit('_', 1)[1]}, minus {against}", source, n)
+                     for n in names)
+    return rows
+
+
+_PAIRED_COLS = tuple(Col(f"{what}: difference [95 % range]", key) for what, key in (
+    ("MMA@1", "mma1"), ("MMA@3", "mma3"), ("H@3", "h3"), ("mean of the three", "mean3"))) + (Col("pairs", "pairs"),)
 
 
 def _rotation_snapshots(root: Path) -> tuple[Row, ...]:
@@ -526,6 +549,15 @@ TABLES: dict[str, Table] = {
                            note="Validation benchmark at the default's settings (`image_scales=(0.75, 0.5)`, 2048 "
                                 "keypoints, NMS 5, score_ratio 0.01), the shipped `lite` SobelNet in every row. "
                                 "Chosen: the highest mean of MMA@1, MMA@3 and H@3."),
+    "lite_finetune_paired": Table(_paired_rows("paired_lite_ft", "the start"), _PAIRED_COLS, precision_col=False,
+                                  note="Each snapshot's validation result minus the start's, pair by pair (the same "
+                                       "200 pairs, the default's settings), and the 2.5-97.5 % range of the mean "
+                                       "difference over 2000 resamplings of the pairs (`bench paired`): a range "
+                                       "that excludes 0 is a difference the validation set can see."),
+    "lite_finetune_control": Table(_paired_rows("paired_lite_ft_control", "the control's step +4000"), _PAIRED_COLS,
+                                   precision_col=False,
+                                   note="`ftC`'s snapshots minus the control run's best snapshot (`ftB` step +4000, "
+                                        "the highest mean of its four), pair by pair, as above."),
     "scale_mnn_validation": _scale_mnn_table("val_homography{peers}", "val_scale_mnn{peers}"),
     "scale_mnn_test": _scale_mnn_table("test_homography{peers}", "test_scale_mnn{peers}"),
     "zoom_validation": _zoom_table("val_homography{peers}"),
@@ -558,7 +590,9 @@ TABLES: dict[str, Table] = {
              "run). The rows with their own speed run use `--weights` folders of the runs in docs/training.md, or "
              "`--image-scales`; the thread policy of `realtime=True` in every row. The two `--weights` rows ran "
              "in 0.6.1 at one scale and score_ratio 0.001 (their run folders were not kept); every other row of ours "
-             "ran at 0.01 (each source line names its score_ratio and the default's image_scales)."),
+             "ran at 0.01 (each source line names its score_ratio and the default's image_scales). The default, "
+             "one-scale and coarser-scale rows run the 0.6.6 DesNet (`desnet_lite.pth` fine-tuned with the "
+             "cross-level loss); the other `lite` rows ran before it."),
     "scale_sets": Table(tuple(Row(label, source, method, tag=f"_scales_{tag}", tag_method="sobelnet")
                               for label, source, method, tag in _SCALE_SETS),
         (Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
@@ -566,8 +600,8 @@ TABLES: dict[str, Table] = {
          *(Col(f"{size} x SIFT p50 / p90, run {run}",
                f"{size}:extract:ratio_to_sift/{size}:extract:p90_ratio_to_sift", source=f"speed{{tag}}_{run}")
            for run in ("a", "b") for size in ("640x480", "1280x960"))),
-        note="Validation benchmark (2048 keypoints, NMS 5, mutual NN, RANSAC 3 px), the shipped `lite` networks "
-             "in every row, score_ratio 0.01; `bench speed --methods sobelnet,sift --image-scales S --repeats 90` (2 "
+        note="Validation benchmark (2048 keypoints, NMS 5, mutual NN, RANSAC 3 px), the `lite` networks of "
+             "0.6.1-0.6.5 in every row (the scale sets were chosen before the 0.6.6 DesNet), score_ratio 0.01; `bench speed --methods sobelnet,sift --image-scales S --repeats 90` (2 "
              "threads, idle, the thread policy, oneDNN's own primitive cache), two runs per set (a: every set in "
              "turn, then b), each with SIFT in the same run. Chosen: the "
              "highest mean of MMA@1, MMA@3 and H@3 among the sets whose p50 and p90 are at most 0.5x SIFT's at "
@@ -585,16 +619,17 @@ TABLES: dict[str, Table] = {
              "(the reference window 240 px on its longest side, the photo downscaled with antialiasing), L = 0 "
              "(each photo at its own size, no resampling: 216-384 px windows) and the default L = 800 (every "
              "photo enlarged 1.25-1.67x: 480 px windows, softer than any photo). 2048 keypoints, NMS 5 (ours), "
-             "mutual NN, RANSAC 3 px, score_ratio 0.01; the three sets that hold the speed budget and `(1.0, 0.5)`."),
+             "mutual NN, RANSAC 3 px, score_ratio 0.01, the `lite` networks of 0.6.1-0.6.5; the three sets that hold "
+             "the speed budget and `(1.0, 0.5)`."),
     "selection": Table(_snapshots, _SELECTION),
     "checks": Table((Row("NMS 3", "val_nms3", "sobelnet"), Row("NMS 5 (the default)", "val_sr0.001", "sobelnet"),
                      Row("NMS 9", "val_nms9", "sobelnet"), Row("NMS 15", "val_nms15", "sobelnet")), _CHECK_COLS,
                     note="score_ratio 0.001 (the default of 0.6.2, when these ran) in every row; 2048 keypoints."),
     "checks_scales": Table((Row("NMS 3", "val_ms_nms3", "sobelnet"),
-                            Row("**NMS 5 (the default)**", "val_homography", "sobelnet"),
+                            Row("**NMS 5 (the default)**", "val_homography_065", "sobelnet"),
                             Row("NMS 9", "val_ms_nms9", "sobelnet")), _CHECK_COLS,
-                           note="The default of 0.6.4 (`image_scales=(0.75, 0.5)`, score_ratio 0.01) in every row; "
-                                "2048 keypoints, mutual NN, RANSAC 3 px."),
+                           note="The default of 0.6.4 (`image_scales=(0.75, 0.5)`, score_ratio 0.01) in every row, with "
+                                "the `lite` DesNet of 0.6.1-0.6.5; 2048 keypoints, mutual NN, RANSAC 3 px."),
     "score_ratio": Table((*(Row(f"**score_ratio {r:g} (default)**" if r == 0.01 else f"score_ratio {r:g}"
                                 + (" (the default before 0.6.3)" if r == 0.001 else ""), f"val_sr{r:g}", "sobelnet")
                             for r in _SCORE_RATIOS),
@@ -603,12 +638,12 @@ TABLES: dict[str, Table] = {
                               "Chosen by the rule stated before these runs: the highest mean of MMA@1, MMA@3 and "
                               "H@3 among the ratios that keep at least 75 % of 0.001's keypoints (1152 of 1536)."),
     "score_ratio_scales": Table((*(Row(f"score_ratio {r:g}", f"val_ms_sr{r:g}", "sobelnet") for r in (0.001, 0.005)),
-                                 Row("**score_ratio 0.01 (default)**", "val_homography", "sobelnet"),
+                                 Row("**score_ratio 0.01 (default)**", "val_homography_065", "sobelnet"),
                                  Row("score_ratio 0.02", "val_ms_sr0.02", "sobelnet"),
                                  Row("OpenCV RootSIFT", "val_homography_peers", "sift")), _CHECK_COLS,
-                                note="Validation benchmark, the shipped networks at the default `image_scales=(0.75, "
-                                     "0.5)`, NMS 5, 2048 keypoints, mutual NN. The same rule as above: at least 75 % "
-                                     "of 0.001's keypoints (1074 of 1432)."),
+                                note="Validation benchmark, the networks of 0.6.4 (the `lite` DesNet of 0.6.1-0.6.5) at the "
+                                     "default `image_scales=(0.75, 0.5)`, NMS 5, 2048 keypoints, mutual NN. The same "
+                                     "rule as above: at least 75 % of 0.001's keypoints (1074 of 1432)."),
     "rotation_scales": Table((Row("**rotation variant, `image_scales=(1.0,)` (its default)**", "rot_val", "sobelnet-rot"),
                               Row("rotation variant, `image_scales=(0.75, 0.5)`", "rot_val_scales_0.75_0.5",
                                   "sobelnet-rot")),

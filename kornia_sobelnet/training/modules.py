@@ -12,10 +12,10 @@ import torch.nn.functional as F
 from ..data.sampling import sample_positions
 from ..desnet import DesNet
 from ..detector import detect_keypoints, normalize_scores
-from ..losses import (circle_loss, localisation_loss, multiscale_gaussian_loss, score_distillation_loss,
-                      similarity_distillation_loss)
-from ..metrics import match_errors, mutual_nn_pairs, repeatability
-from ..ops import sample_descriptors
+from ..losses import (circle_loss, cross_level_pairs, localisation_loss, masked_circle_loss, multiscale_gaussian_loss,
+                      score_distillation_loss, similarity_distillation_loss)
+from ..metrics import homography_local_scale, match_errors, mutual_nn_pairs, repeatability
+from ..ops import image_to_level_xy, level_to_image_xy, rescale_image, sample_descriptors, scaled_size
 from ..sobelnet import SobelNet
 
 __all__ = ["DetectorModule", "DescriptorModule"]
@@ -159,13 +159,18 @@ class DescriptorModule(_Stage):
             ``describe(grey, xy)``.
         circle_weight, distill_weight: the total is ``circle_weight * circle + distill_weight * distillation``
             (:func:`~kornia_sobelnet.losses.similarity_distillation_loss`, temperature ``distill_temperature``).
+        cross_level: None (the paper) or the ratio of a multi-scale feature's two image scales (``0.5 / 0.75`` for
+            the default ``image_scales=(0.75, 0.5)``): both views are also described resized by it, and the circle
+            loss runs on the two levels of both views at once (:func:`~kornia_sobelnet.losses.cross_level_pairs`):
+            each point is a positive at the level pair mutual NN should match it at, and every other point at either
+            level is a negative (not in the paper).
     """
 
     def __init__(self, net: DesNet, optimizer: Callable, detector: SobelNet | None = None,
                  scheduler: Callable | None = None, sampling: dict[str, Any] | None = None,
                  loss: dict[str, Any] | None = None, val: dict[str, Any] | None = None,
                  teacher: Any = None, circle_weight: float = 1.0, distill_weight: float = 1.0,
-                 distill_temperature: float = 0.1) -> None:
+                 distill_temperature: float = 0.1, cross_level: float | None = None) -> None:
         super().__init__(optimizer, scheduler)
         self.save_hyperparameters(ignore=["net", "detector", "optimizer", "scheduler", "teacher"], logger=False)
         self.net = net.train()  # a warm-started (pretrained) net arrives in eval mode
@@ -188,6 +193,10 @@ class DescriptorModule(_Stage):
         if self.circle_weight <= 0 and self.distill_weight <= 0:
             raise ValueError("nothing to train: circle_weight is 0 and there is no teacher (model.teacher=...) with a "
                              "positive distill_weight")
+        if cross_level is not None and not 0.0 < float(cross_level) < 1.0:
+            raise ValueError(f"cross_level must be None or the ratio of two image scales in (0, 1) (0.6667 for the "
+                             f"default image_scales=(0.75, 0.5)), got {cross_level!r}")
+        self.cross_level = None if cross_level is None else float(cross_level)
 
     def train(self, mode: bool = True):  # the frozen detector (and teacher) always stay in eval mode
         super().train(mode)
@@ -200,6 +209,10 @@ class DescriptorModule(_Stage):
         with torch.no_grad():
             score0 = normalize_scores(self.detector(batch["image0"]))
         d0, d1 = self.net(batch["image0"]), self.net(batch["image1"])
+        size = tuple(batch["image0"].shape[-2:])
+        if self.cross_level is not None:  # both views at the coarser level too
+            coarse = scaled_size(*size, self.cross_level)
+            c0, c1 = (self.net(rescale_image(batch[k], coarse)) for k in ("image0", "image1"))
         circles, distills = [], []
         for b in range(d0.shape[0]):
             xy0 = sample_positions(score0[b, 0].cpu(), batch["valid0"][b, 0].cpu(), **self.sampling).to(d0)
@@ -211,7 +224,14 @@ class DescriptorModule(_Stage):
             f0 = sample_descriptors(d0[b : b + 1], xy0[None], self.net.stride)[0]
             f1 = sample_descriptors(d1[b : b + 1], xy1[None], self.net.stride)[0]
             sim = f0 @ f1.T
-            circles.append(circle_loss(sim, **self.loss_conf))
+            if self.cross_level is None:
+                circles.append(circle_loss(sim, **self.loss_conf))
+            else:
+                g0 = sample_descriptors(c0[b : b + 1], image_to_level_xy(xy0, coarse, size)[None], self.net.stride)[0]
+                g1 = sample_descriptors(c1[b : b + 1], image_to_level_xy(xy1, coarse, size)[None], self.net.stride)[0]
+                pos, ign = cross_level_pairs(homography_local_scale(hom, xy0).to(xy0), self.cross_level)
+                both = torch.cat([f0, g0]) @ torch.cat([f1, g1]).T
+                circles.append(masked_circle_loss(both, pos, ign, **self.loss_conf))
             if self.distill_weight > 0:
                 t0 = self.teacher.describe(batch["image0"][b : b + 1], xy0[None])[0]
                 t1 = self.teacher.describe(batch["image1"][b : b + 1], xy1[None])[0]
@@ -233,19 +253,36 @@ class DescriptorModule(_Stage):
         self.log("train/loss", loss, prog_bar=True, batch_size=batch["image0"].shape[0])
         return loss
 
+    def _features(self, image: torch.Tensor, valid: torch.Tensor, scales: tuple[float, ...]
+                  ) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Per image of the batch: keypoints (N, 2) in its own pixels and their descriptors (N, D), detected and
+        described on the image resized by each of ``scales`` (``val`` settings per level), the levels' together."""
+        size = tuple(image.shape[-2:])
+        per_level = []
+        for s in scales:
+            lsize = scaled_size(*size, s)
+            im, va = rescale_image(image, lsize), F.interpolate(valid, size=lsize, mode="nearest")
+            kp = _detect(self.detector(im), va, self.val_conf)
+            d = sample_descriptors(self.net(im), kp.xy, self.net.stride)
+            per_level.append((level_to_image_xy(kp.xy, lsize, size), d, kp.mask))
+        return [(torch.cat([xy[b][m[b]] for xy, _, m in per_level]), torch.cat([d[b][m[b]] for _, d, m in per_level]))
+                for b in range(image.shape[0])]
+
+    def _mma(self, batch: dict[str, torch.Tensor], scales: tuple[float, ...]) -> float:
+        """Mean over the batch of the MMA at ``val.threshold`` px of mutual nearest neighbours."""
+        f0 = self._features(batch["image0"], batch["valid0"], scales)
+        f1 = self._features(batch["image1"], batch["valid1"], scales)
+        mmas = []
+        for b, ((p0, d0), (p1, d1)) in enumerate(zip(f0, f1)):
+            pairs = mutual_nn_pairs(torch.cdist(d0, d1))
+            err = match_errors(p0, p1, pairs, batch["H"][b], _size(batch["image1"]))
+            mmas.append(float((err <= self.val_conf["threshold"]).float().mean()) if err.numel() else 0.0)
+        return sum(mmas) / len(mmas)
+
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
         loss = self._pair_loss(batch, "val")
-        s0, s1 = self.detector(batch["image0"]), self.detector(batch["image1"])
-        k0, k1 = _detect(s0, batch["valid0"], self.val_conf), _detect(s1, batch["valid1"], self.val_conf)
-        d0 = sample_descriptors(self.net(batch["image0"]), k0.xy, self.net.stride)
-        d1 = sample_descriptors(self.net(batch["image1"]), k1.xy, self.net.stride)
-        mmas = []
-        for b in range(s0.shape[0]):
-            m0, m1 = k0.mask[b], k1.mask[b]
-            p0, p1 = k0.xy[b][m0], k1.xy[b][m1]
-            pairs = mutual_nn_pairs(torch.cdist(d0[b][m0], d1[b][m1]))
-            err = match_errors(p0, p1, pairs, batch["H"][b], _size(s1))
-            mmas.append(float((err <= self.val_conf["threshold"]).float().mean()) if err.numel() else 0.0)
-        bs = s0.shape[0]
+        bs = batch["image0"].shape[0]
         self.log("val/loss", loss, batch_size=bs, sync_dist=True)
-        self.log("val/mma3", sum(mmas) / bs, prog_bar=True, batch_size=bs, sync_dist=True)
+        self.log("val/mma3", self._mma(batch, (1.0,)), prog_bar=True, batch_size=bs, sync_dist=True)
+        if self.cross_level is not None:  # what the option trains for: keypoints of both levels matched together
+            self.log("val/mma3_levels", self._mma(batch, (1.0, self.cross_level)), batch_size=bs, sync_dist=True)
