@@ -364,12 +364,18 @@ def _lite_descriptor_rows(root: Path) -> tuple[Row, ...]:
     return (Row("0.5.0's `fast` DesNet (every 3x3 layer whole)", "val_lite_s2d2_tfast_900", "sobelnet"),
             Row("`fast` with a 1x1 last layer, step 750", "val_lite_desnet_1x1_750", "sobelnet"),
             Row("four 3x3 layers factored, step 500", "val_lite_ds4_500", "sobelnet")) + tuple(
-        Row(f"**`lite`, step {st} (shipped 0.6.1-0.6.5)**" if st == shipped else f"`lite`, step {st}", f"val_lite_ds2_{st}",
-            "sobelnet") for st in _steps(root, "val_lite_ds2_")) + tuple(
+        Row(f"**`lite`, step {st} (shipped 0.6.1-0.6.5)**" if st == shipped else f"`lite`, step {st}",
+            f"val_lite_ds2_{st}", "sobelnet") for st in _steps(root, "val_lite_ds2_")) + tuple(
         Row(f"`lite` step 3000 + ALIKED-n16's descriptors as the teacher (`aliked-n16-sddh`, weight 0.3), step +{st}",
             f"val_lite_sddh_{st}", "sobelnet") for st in _steps(root, "val_lite_sddh_")) + tuple(
         Row(f"stride 16, 128 channels at 1/16 (`w16`), step {st}", f"val_lite_w16_{st}", "sobelnet")
         for st in _steps(root, "val_lite_w16_"))
+
+
+#: The fine-tuning runs of the ``lite`` DesNet: name -> (what it changes, the option that does it)
+_FT_RUNS = {"ftA": ("scale change 0.5-2.0", "`data.transform.scale=[0.5,2.0]`"),
+            "ftB": ("the same recipe, a fresh data stream", "`seed=1`"),
+            "ftC": ("scale change 0.5-2.0 + the cross-level circle loss", "`model.cross_level=0.6667`")}
 
 
 def _lite_finetune_rows(root: Path) -> tuple[Row, ...]:
@@ -385,16 +391,8 @@ def _lite_finetune_rows(root: Path) -> tuple[Row, ...]:
 
     return ((Row("`desnet_lite.pth` of 0.6.1-0.6.5 (step 4500 of its run), the start of the three runs",
                  "val_lite_ft_start", "sobelnet"),)
-            + tuple(Row(label("ftA", "scale change 0.5-2.0 (`data.transform.scale=[0.5,2.0]`)", st),
-                        f"val_lite_ftA_{st}", "sobelnet") for st in _steps(root, "val_lite_ftA_"))
-            + tuple(Row(label("ftB", "the same recipe, a fresh data stream (`seed=1`)", st), f"val_lite_ftB_{st}",
-                        "sobelnet") for st in _steps(root, "val_lite_ftB_"))
-            + tuple(Row(label("ftC", "scale change 0.5-2.0 + the cross-level circle loss (`model.cross_level=0.6667`)",
-                              st), f"val_lite_ftC_{st}", "sobelnet") for st in _steps(root, "val_lite_ftC_")))
-
-
-_FT_RUNS = {"ftA": "scale change 0.5-2.0", "ftB": "the same recipe, a fresh data stream",
-            "ftC": "scale change 0.5-2.0 + the cross-level circle loss"}
+            + tuple(Row(label(run, f"{what} ({how})", st), f"val_lite_{run}_{st}", "sobelnet")
+                    for run, (what, how) in _FT_RUNS.items() for st in _steps(root, f"val_lite_{run}_")))
 
 
 def _paired_rows(source: str, against: str) -> Callable[[Path], tuple[Row, ...]]:
@@ -402,7 +400,7 @@ def _paired_rows(source: str, against: str) -> Callable[[Path], tuple[Row, ...]]
     (``<run>_<step>``), in the file's order."""
     def rows(root: Path) -> tuple[Row, ...]:
         names = json.loads((root / "docs" / "results" / f"{source}.json").read_text())["summary"]
-        return tuple(Row(f"{_FT_RUNS.get(n.split('_')[0], n)}, step +{n.rsplit('_', 1)[1]}, minus {against}", source, n)
+        return tuple(Row(f"{_FT_RUNS[n.split('_')[0]][0]}, step +{n.rsplit('_', 1)[1]}, minus {against}", source, n)
                      for n in names)
     return rows
 
@@ -601,9 +599,10 @@ TABLES: dict[str, Table] = {
                f"{size}:extract:ratio_to_sift/{size}:extract:p90_ratio_to_sift", source=f"speed{{tag}}_{run}")
            for run in ("a", "b") for size in ("640x480", "1280x960"))),
         note="Validation benchmark (2048 keypoints, NMS 5, mutual NN, RANSAC 3 px), the `lite` networks of "
-             "0.6.1-0.6.5 in every row (the scale sets were chosen before the 0.6.6 DesNet), score_ratio 0.01; `bench speed --methods sobelnet,sift --image-scales S --repeats 90` (2 "
-             "threads, idle, the thread policy, oneDNN's own primitive cache), two runs per set (a: every set in "
-             "turn, then b), each with SIFT in the same run. Chosen: the "
+             "0.6.1-0.6.5 in every row (the scale sets were chosen before the 0.6.6 DesNet), score_ratio 0.01; "
+             "`bench speed --methods sobelnet,sift --image-scales S --repeats 90` (2 threads, idle, the thread "
+             "policy, oneDNN's own primitive cache), two runs per set (a: every set in turn, then b), each with SIFT "
+             "in the same run. Chosen: the "
              "highest mean of MMA@1, MMA@3 and H@3 among the sets whose p50 and p90 are at most 0.5x SIFT's at "
              "both sizes in both runs."),
     "scale_sizes": Table(tuple(Row(label, source, method, tag=f"scales_{tag}", tag_method="sobelnet")
