@@ -166,3 +166,26 @@ def test_bench_paired_writes_a_table_the_report_reads(tmp_path, capsys):
     table = Table((Row("a snapshot", "paired", "snap_100"),), (Col("MMA@1 diff", "mma1"), Col("pairs", "pairs")),
                   precision_col=False)
     assert "| a snapshot | +2.00 [+2.00, +2.00] | 6 |" in render(table, _Ctx(tmp_path))
+
+
+def test_paired_multiview_differences_recompute_the_auc_per_resample(tmp_path):
+    from kornia_sobelnet.bench.multiview import pose_auc
+    from kornia_sobelnet.bench.paired import paired_differences, read_pairs
+
+    def write(name, errors, nsgds):
+        rows = [{"method": "sobelnet", "scene": "s", "pair": f"{i}-{i + 1}", "pose_error": e, "nsgd": g}
+                for i, (e, g) in enumerate(zip(errors, nsgds))]
+        path = tmp_path / name / "multiview.json"
+        path.parent.mkdir()
+        path.write_text(json.dumps({"meta": {}, "summary": {}, "pairs": rows, "skipped": {}}))
+        return read_pairs(path, "sobelnet")
+
+    base = write("base", [10.0, 10.0, 2.0, 4.0], [0.1, 0.01, 0.01, 0.01])
+    assert all(v == {"mean": 0.0, "lo": 0.0, "hi": 0.0} for v in paired_differences(base, base).values())
+    better = write("better", [0.0, 0.0, 2.0, 4.0], [0.01] * 4)
+    diff = paired_differences(base, better)
+    assert set(diff) == {"auc5", "auc10", "auc20", "f_recall"}
+    # the AUC of the set, not a mean of per-pair numbers: the whole set's difference, and an interval around it
+    whole = 100 * (pose_auc([0.0, 0.0, 2.0, 4.0], (5.0,))[0] - pose_auc([10.0, 10.0, 2.0, 4.0], (5.0,))[0])
+    assert diff["auc5"]["mean"] == pytest.approx(whole) and diff["auc5"]["lo"] <= whole <= diff["auc5"]["hi"]
+    assert diff["f_recall"]["mean"] == pytest.approx(25.0)

@@ -406,24 +406,27 @@ def cmd_report(args) -> int:
 
 
 def cmd_paired(args) -> None:
-    from .paired import METRICS, paired_differences, read_pairs
+    from .paired import paired_differences, read_pairs
 
     base = read_pairs(args.base, args.method)
     summary = {}
     for spec in args.others:
         name, _, path = spec.rpartition("=")
         name = name or Path(path).parent.name
-        diff = paired_differences(base, read_pairs(path, args.method), args.rounds, args.seed)
-        summary[name] = {"all": {"pairs": len(base), **diff}}
-    header = ["run", *(f"{k} diff [95 % interval]" for k in (*METRICS, "mean3")), "pairs"]
+        summary[name] = {"all": paired_differences(base, read_pairs(path, args.method), args.rounds, args.seed)}
+    keys = list(next(iter(summary.values()))["all"])
+    header = ["run", *(f"{k} diff [95 % interval]" for k in keys), "pairs"]
     rows = [[name, *(f"{s['all'][k]['mean']:+.2f} [{s['all'][k]['lo']:+.2f}, {s['all'][k]['hi']:+.2f}]"
-                     for k in (*METRICS, "mean3")), s["all"]["pairs"]] for name, s in summary.items()]
+                     for k in keys), len(base)] for name, s in summary.items()]
+    for s in summary.values():
+        s["all"]["pairs"] = len(base)
     print(f"# bench paired | {args.method}, each run minus {args.base}, pairs resampled {args.rounds} times")
     print(markdown_table(header, rows))
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     meta = {"command": args.command, "date": time.strftime("%Y-%m-%d"), "version": __version__, "base": args.base,
-            "method": args.method, "rounds": args.rounds, "seed": args.seed}
+            "method": args.method, "rounds": args.rounds, "seed": args.seed, "torch": torch.__version__,
+            "threads": torch.get_num_threads()}
     out.write_text(json.dumps({"meta": meta, "summary": summary}, indent=1) + "\n")  # the runs in their order
     print(f"wrote {out}")
 
@@ -534,9 +537,10 @@ def add_bench_parser(sub) -> None:
     p.add_argument("--check", action="store_true", help="change nothing; exit 1 if a table differs from its JSON")
     p.set_defaults(func=cmd_report)
 
-    p = bench.add_parser("paired", help="paired differences of bench homography runs on the same pairs, with "
-                                        "bootstrap intervals (is a difference more than the pairs' noise?)")
-    p.add_argument("base", help="the reference run's homography.json (bench homography --out)")
+    p = bench.add_parser("paired", help="paired differences of bench homography / multiview runs on the same pairs, "
+                                        "with bootstrap intervals (is a difference more than the pairs' noise?)")
+    p.add_argument("base", help="the reference run's homography.json or multiview.json (bench homography / "
+                                "multiview --out)")
     p.add_argument("others", nargs="+", metavar="[NAME=]JSON", help="runs to compare with it (NAME: the row's name; "
                    "default: the JSON's folder name)")
     p.add_argument("--method", default="sobelnet", help="the method whose rows are compared (default: sobelnet)")

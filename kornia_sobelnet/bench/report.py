@@ -556,6 +556,12 @@ TABLES: dict[str, Table] = {
                                    precision_col=False,
                                    note="`ftC`'s snapshots minus the control run's best snapshot (`ftB` step +4000, "
                                         "the highest mean of its four), pair by pair, as above."),
+    "multiview_paired": Table(_paired_rows("paired_multiview", "0.6.5's DesNet"), tuple(
+        Col(f"{what}: difference [95 % range]", key) for what, key in (
+            ("AUC@5", "auc5"), ("AUC@10", "auc10"), ("AUC@20", "auc20"), ("%F-recall", "f_recall"))) + (
+        Col("pairs", "pairs"),), precision_col=False,
+        note="The default's multi-view result (the table above) minus the same run with the `desnet_lite.pth` of "
+             "0.6.1-0.6.5, the pose AUCs recomputed on each of 2000 resamplings of the 44 pairs (`bench paired`)."),
     "scale_mnn_validation": _scale_mnn_table("val_homography{peers}", "val_scale_mnn{peers}"),
     "scale_mnn_test": _scale_mnn_table("test_homography{peers}", "test_scale_mnn{peers}"),
     "zoom_validation": _zoom_table("val_homography{peers}"),
