@@ -413,13 +413,12 @@ def cmd_paired(args) -> None:
     for spec in args.others:
         name, _, path = spec.rpartition("=")
         name = name or Path(path).parent.name
-        summary[name] = {"all": paired_differences(base, read_pairs(path, args.method), args.rounds, args.seed)}
-    keys = list(next(iter(summary.values()))["all"])
+        diff = paired_differences(base, read_pairs(path, args.method), args.rounds, args.seed)
+        summary[name] = {"all": {**diff, "pairs": len(base)}}
+    keys = list(diff)
     header = ["run", *(f"{k} diff [95 % interval]" for k in keys), "pairs"]
     rows = [[name, *(f"{s['all'][k]['mean']:+.2f} [{s['all'][k]['lo']:+.2f}, {s['all'][k]['hi']:+.2f}]"
-                     for k in keys), len(base)] for name, s in summary.items()]
-    for s in summary.values():
-        s["all"]["pairs"] = len(base)
+                     for k in keys), s["all"]["pairs"]] for name, s in summary.items()]
     print(f"# bench paired | {args.method}, each run minus {args.base}, pairs resampled {args.rounds} times")
     print(markdown_table(header, rows))
     out = Path(args.out)

@@ -405,8 +405,13 @@ def _paired_rows(source: str, against: str) -> Callable[[Path], tuple[Row, ...]]
     return rows
 
 
-_PAIRED_COLS = tuple(Col(f"{what}: difference [95 % range]", key) for what, key in (
-    ("MMA@1", "mma1"), ("MMA@3", "mma3"), ("H@3", "h3"), ("mean of the three", "mean3"))) + (Col("pairs", "pairs"),)
+def _paired_cols(*metrics: tuple[str, str]) -> tuple[Col, ...]:
+    """The columns of a ``bench paired`` table: each (label, key) of ``metrics`` as "difference [range]", then the
+    pair count."""
+    return tuple(Col(f"{what}: difference [95 % range]", key) for what, key in metrics) + (Col("pairs", "pairs"),)
+
+
+_PAIRED_COLS = _paired_cols(("MMA@1", "mma1"), ("MMA@3", "mma3"), ("H@3", "h3"), ("mean of the three", "mean3"))
 
 
 def _rotation_snapshots(root: Path) -> tuple[Row, ...]:
@@ -556,10 +561,8 @@ TABLES: dict[str, Table] = {
                                    precision_col=False,
                                    note="`ftC`'s snapshots minus the control run's best snapshot (`ftB` step +4000, "
                                         "the highest mean of its four), pair by pair, as above."),
-    "multiview_paired": Table(_paired_rows("paired_multiview", "0.6.5's DesNet"), tuple(
-        Col(f"{what}: difference [95 % range]", key) for what, key in (
-            ("AUC@5", "auc5"), ("AUC@10", "auc10"), ("AUC@20", "auc20"), ("%F-recall", "f_recall"))) + (
-        Col("pairs", "pairs"),), precision_col=False,
+    "multiview_paired": Table(_paired_rows("paired_multiview", "0.6.5's DesNet"), _paired_cols(
+        ("AUC@5", "auc5"), ("AUC@10", "auc10"), ("AUC@20", "auc20"), ("%F-recall", "f_recall")), precision_col=False,
         note="The default's multi-view result (the table above) minus the same run with the `desnet_lite.pth` of "
              "0.6.1-0.6.5, the pose AUCs recomputed on each of 2000 resamplings of the 44 pairs (`bench paired`)."),
     "scale_mnn_validation": _scale_mnn_table("val_homography{peers}", "val_scale_mnn{peers}"),

@@ -253,27 +253,24 @@ class DescriptorModule(_Stage):
         self.log("train/loss", loss, prog_bar=True, batch_size=batch["image0"].shape[0])
         return loss
 
-    def _features(self, image: torch.Tensor, valid: torch.Tensor, scales: tuple[float, ...]
-                  ) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """Per image of the batch: keypoints (N, 2) in its own pixels and their descriptors (N, D), detected and
-        described on the image resized by each of ``scales`` (``val`` settings per level), the levels' together."""
+    def _level_features(self, image: torch.Tensor, valid: torch.Tensor, scale: float
+                        ) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Per image of the batch: the keypoints (N, 2), in the image's own pixels, and descriptors (N, D) detected
+        and described on the image resized by ``scale`` (``val`` settings)."""
         size = tuple(image.shape[-2:])
-        per_level = []
-        for s in scales:
-            lsize = scaled_size(*size, s)
-            im, va = rescale_image(image, lsize), F.interpolate(valid, size=lsize, mode="nearest")
-            kp = _detect(self.detector(im), va, self.val_conf)
-            d = sample_descriptors(self.net(im), kp.xy, self.net.stride)
-            per_level.append((level_to_image_xy(kp.xy, lsize, size), d, kp.mask))
-        return [(torch.cat([xy[b][m[b]] for xy, _, m in per_level]), torch.cat([d[b][m[b]] for _, d, m in per_level]))
-                for b in range(image.shape[0])]
+        lsize = scaled_size(*size, scale)
+        im, va = rescale_image(image, lsize), F.interpolate(valid, size=lsize, mode="nearest")
+        kp = _detect(self.detector(im), va, self.val_conf)
+        d = sample_descriptors(self.net(im), kp.xy, self.net.stride)
+        xy = level_to_image_xy(kp.xy, lsize, size)
+        return [(xy[b][kp.mask[b]], d[b][kp.mask[b]]) for b in range(image.shape[0])]
 
-    def _mma(self, batch: dict[str, torch.Tensor], scales: tuple[float, ...]) -> float:
-        """Mean over the batch of the MMA at ``val.threshold`` px of mutual nearest neighbours."""
-        f0 = self._features(batch["image0"], batch["valid0"], scales)
-        f1 = self._features(batch["image1"], batch["valid1"], scales)
+    def _mma(self, batch: dict[str, torch.Tensor], levels: list[tuple[list, list]]) -> float:
+        """Mean over the batch of the MMA at ``val.threshold`` px of mutual nearest neighbours among the keypoints
+        of ``levels`` (each a pair of :meth:`_level_features` of image 0 and image 1), matched together."""
         mmas = []
-        for b, ((p0, d0), (p1, d1)) in enumerate(zip(f0, f1)):
+        for b in range(batch["image0"].shape[0]):
+            p0, d0, p1, d1 = (torch.cat([lv[i][b][j] for lv in levels]) for i in (0, 1) for j in (0, 1))
             pairs = mutual_nn_pairs(torch.cdist(d0, d1))
             err = match_errors(p0, p1, pairs, batch["H"][b], _size(batch["image1"]))
             mmas.append(float((err <= self.val_conf["threshold"]).float().mean()) if err.numel() else 0.0)
@@ -282,7 +279,13 @@ class DescriptorModule(_Stage):
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> None:
         loss = self._pair_loss(batch, "val")
         bs = batch["image0"].shape[0]
+
+        def level(scale: float) -> tuple[list, list]:
+            return tuple(self._level_features(batch[f"image{i}"], batch[f"valid{i}"], scale) for i in (0, 1))
+
+        full = level(1.0)
         self.log("val/loss", loss, batch_size=bs, sync_dist=True)
-        self.log("val/mma3", self._mma(batch, (1.0,)), prog_bar=True, batch_size=bs, sync_dist=True)
+        self.log("val/mma3", self._mma(batch, [full]), prog_bar=True, batch_size=bs, sync_dist=True)
         if self.cross_level is not None:  # what the option trains for: keypoints of both levels matched together
-            self.log("val/mma3_levels", self._mma(batch, (1.0, self.cross_level)), batch_size=bs, sync_dist=True)
+            self.log("val/mma3_levels", self._mma(batch, [full, level(self.cross_level)]), batch_size=bs,
+                     sync_dist=True)
