@@ -26,6 +26,7 @@ from .weights import config_weights_name, packaged_weights
 
 __all__ = ["DesNetDescriptor", "describe_levels", "describe_in_frames", "SobelNetDesNet", "default_conf",
            "CONFIGS", "DEFAULT_CONFIG", "CONFIG_IMAGE_SCALES", "ROTATION_IMAGE_SCALES", "default_image_scales",
+           "CONFIG_SCORE_RATIO", "default_score_ratio",
            "WIDE_BASELINE_SCALES", "AUTOCAST_DTYPES",
            "ROTATION_DESNET_CONFIG", "desnet_config",
            "PRECISIONS", "resolve_precision", "native_cpu_bf16", "check_conf"]
@@ -45,10 +46,11 @@ __all__ = ["DesNetDescriptor", "describe_levels", "describe_in_frames", "SobelNe
 #: ``threads``: ``"auto"`` picks the CPU thread count of each call by measurement (:class:`~kornia_sobelnet.perf.
 #: ThreadPolicy`: all of ``torch.get_num_threads()`` on an idle machine, fewer when other processes load it; the
 #: caller's count is restored after each call), ``None`` leaves torch's setting alone.
-#: ``image_scales`` is the default feature's (``lite``, upright: :func:`default_image_scales`); the detector alone
-#: (:data:`~kornia_sobelnet.detector.detector_default_conf`) keeps ``(1.0,)``.
-default_conf: dict[str, Any] = {**detector_default_conf, "image_scales": (0.75, 0.5), "desnet_precision": "fp32",
-                                "realtime": False, "warm_malloc": False, "threads": None}
+#: ``image_scales`` and ``score_ratio`` are the default feature's (``lite``, upright: :func:`default_image_scales`,
+#: :func:`default_score_ratio`); the detector alone (:data:`~kornia_sobelnet.detector.detector_default_conf`) keeps
+#: ``(1.0,)`` and 0.01.
+default_conf: dict[str, Any] = {**detector_default_conf, "image_scales": (0.75, 0.5), "score_ratio": 0.005,
+                                "desnet_precision": "fp32", "realtime": False, "warm_malloc": False, "threads": None}
 
 #: Named SobelNet + DesNet architectures: the names both ``sobelnet_configs`` and ``desnet_configs`` define.
 CONFIGS: tuple[str, ...] = tuple(c for c in sobelnet_configs if c in desnet_configs)
@@ -73,6 +75,18 @@ def default_image_scales(config: str = "lite", upright: bool = True) -> tuple[fl
     """The ``image_scales`` ``SobelNetDesNet(config=config, upright=upright)`` uses when none is given:
     :data:`CONFIG_IMAGE_SCALES` of ``config`` for upright features, :data:`ROTATION_IMAGE_SCALES` otherwise."""
     return CONFIG_IMAGE_SCALES.get(config, (1.0,)) if upright else ROTATION_IMAGE_SCALES
+
+
+#: The detector's ``score_ratio`` of :class:`SobelNetDesNet` when none is given, per config. ``lite`` (the default):
+#: 0.005 since 0.6.7, the rule of 0.6.3 re-applied to 0.6.7's SobelNet at the default's scales (the highest mean of
+#: MMA@1, MMA@3 and H@3 on validation among the ratios that keep at least 75 % of 0.001's keypoints; 0.01 kept 67 %
+#: with it; docs/results.md, "The detector's threshold"). ``fast`` and ``paper`` keep 0.6.3's 0.01.
+CONFIG_SCORE_RATIO: dict[str, float] = {"lite": default_conf["score_ratio"], "fast": 0.01, "paper": 0.01}
+
+
+def default_score_ratio(config: str = "lite") -> float:
+    """The ``score_ratio`` ``SobelNetDesNet(config=config)`` uses when none is given (:data:`CONFIG_SCORE_RATIO`)."""
+    return CONFIG_SCORE_RATIO.get(config, detector_default_conf["score_ratio"])
 
 #: The DesNet configuration of a config's rotation variant (``upright=False``) where it is not the config's own: the
 #: ``lite`` configuration pairs its SobelNet with the rotation-trained ``fast`` DesNet (``desnet_fast_rot.pth``); no
@@ -359,7 +373,7 @@ class SobelNetDesNet(LocalFeature):
         pretrained: bool = True,
         num_features: int = detector_default_conf["num_features"],
         nms_size: int = detector_default_conf["nms_size"],
-        score_ratio: float = detector_default_conf["score_ratio"],
+        score_ratio: float | None = None,
         sobelnet: SobelNet | None = None,
         desnet: DesNet | None = None,
         config: str = DEFAULT_CONFIG,
@@ -367,6 +381,7 @@ class SobelNetDesNet(LocalFeature):
         **conf: Any,
     ) -> None:
         _check_config(config)
+        score_ratio = default_score_ratio(config) if score_ratio is None else score_ratio
         conf = check_conf({"num_features": num_features, "nms_size": nms_size, "score_ratio": score_ratio,
                            "upright": upright, "image_scales": default_image_scales(config, upright), **conf})
         if sobelnet is None:

@@ -7,7 +7,7 @@ import pytest
 
 MODULES = ["kornia_sobelnet", "kornia_sobelnet.ops", "kornia_sobelnet.perf", "kornia_sobelnet.sobelnet",
            "kornia_sobelnet.desnet", "kornia_sobelnet.detector", "kornia_sobelnet.feature", "kornia_sobelnet.matching",
-           "kornia_sobelnet.collection"]
+           "kornia_sobelnet.collection", "kornia_sobelnet.bench.report"]
 
 
 @pytest.mark.parametrize("name", MODULES)

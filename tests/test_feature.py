@@ -300,3 +300,22 @@ def test_the_image_is_checked_once(monkeypatch, conf):
             feat(torch.full((1, 1, 96, 128), float("nan")))
         with pytest.raises(ValueError, match="mask must have shape"):
             feat(img, torch.ones(1, 1, 10, 10))
+
+
+def test_score_ratio_default_is_the_configs_own():
+    """Each config's detector threshold when none is given (lite: 0.005 since 0.6.7, fast / paper 0.01); a given one
+    wins; the detector runs with it, and a higher threshold keeps fewer keypoints."""
+    from kornia_sobelnet.feature import CONFIG_SCORE_RATIO, CONFIGS, default_conf, default_score_ratio
+
+    assert SobelNetDesNet(pretrained=False).conf["score_ratio"] == default_conf["score_ratio"] == CONFIG_SCORE_RATIO[
+        "lite"]
+    for config in CONFIGS:
+        feat = SobelNetDesNet(pretrained=False, config=config)
+        assert feat.conf["score_ratio"] == feat.detector.conf["score_ratio"] == default_score_ratio(config)
+    given = SobelNetDesNet(pretrained=False, config="fast", score_ratio=0.2)
+    assert given.detector.conf["score_ratio"] == 0.2
+    img = torch.rand(1, 1, 96, 128, generator=torch.Generator().manual_seed(0))
+    with torch.inference_mode():
+        loose = SobelNetDesNet(pretrained=False, config="fast", score_ratio=0.0).detector.detect(img)[0].mask.sum()
+        strict = given.detector.detect(img)[0].mask.sum()
+    assert strict < loose

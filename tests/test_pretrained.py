@@ -133,6 +133,42 @@ def test_shipped_lite_desnet_is_the_recorded_fine_tune_snapshot():
     assert f"{run}_{step}" in paired and paired[f"{run}_{step}"]["all"]["mma3"]["lo"] > 0  # the shipping rule's test
 
 
+def test_shipped_lite_sobelnet_is_the_snapshot_its_rule_chose():
+    """shipped.json names the localisation fine-tune snapshot of the default's SobelNet; the packaged file is that
+    step, and it is what the recorded rule picks from the paired results: MMA@1 and MMA@3 above the start (range's
+    lower end > 0), H@3 at most 1.0 below it, then the highest mean of the three."""
+    import json
+
+    from kornia_sobelnet.weights import load_weights
+
+    shipped = json.loads((RESULTS / "shipped.json").read_text())
+    runs = shipped["sobelnet_lite_loc_runs"]
+    step = runs["shipped"].rsplit("_", 1)[1]
+    assert load_weights("sobelnet_lite")["step"] == int(step) == shipped["sobelnet_lite_step"]
+    paired = json.loads((RESULTS / "paired_lite_loc.json").read_text())["summary"]
+    assert sorted(paired) == sorted(f"{r}_{s}" for r in runs["runs"] for s in runs["steps"])  # every snapshot measured
+    for name in paired:
+        assert (RESULTS / f"val_lite_{name}.json").is_file()
+    passing = {n: d["all"] for n, d in paired.items()
+               if d["all"]["mma1"]["lo"] > 0 and d["all"]["mma3"]["lo"] > 0 and d["all"]["h3"]["mean"] >= -1.0}
+    assert max(passing, key=lambda n: passing[n]["mean3"]["mean"]) == runs["shipped"]
+
+
+@pytest.mark.skipif(not SHARED_TRAIN.is_dir(), reason="../shared/data/train is not here")
+def test_shipped_lite_sobelnet_fine_tune_never_trained_on_a_validation_photo():
+    """The list of files the localisation fine-tune trained on (its run's train_files.txt, identical to the DesNet
+    fine-tune's committed list) is the collection's training split, disjoint from its held-out photos."""
+    import json
+
+    from kornia_sobelnet.data.dataset import list_images
+    from kornia_sobelnet.data.split import read_file_list, split_files
+
+    listed = json.loads((RESULTS / "shipped.json").read_text())["sobelnet_lite_run"]["train_files"].split()[0]
+    trained = set(read_file_list(RESULTS.parents[1] / listed, SHARED_TRAIN))
+    train, held = split_files(list_images(SHARED_TRAIN), SHARED_TRAIN, 0.05)
+    assert trained == set(train) and not trained & set(held)
+
+
 @pytest.mark.skipif(not SHARED_TRAIN.is_dir(), reason="../shared/data/train is not here")
 def test_shipped_lite_desnet_fine_tune_never_trained_on_a_validation_photo():
     """The fine-tune run's train_files.txt (committed) against the collection's held-out split: disjoint, and the
@@ -143,3 +179,19 @@ def test_shipped_lite_desnet_fine_tune_never_trained_on_a_validation_photo():
     trained = set(read_file_list(RESULTS / "desnet_lite_ftC_train_files.txt", SHARED_TRAIN))
     train, held = split_files(list_images(SHARED_TRAIN), SHARED_TRAIN, 0.05)
     assert trained == set(train) and not trained & set(held)
+
+
+def test_lite_score_ratio_is_what_its_rule_picks():
+    """The lite default threshold is the rule's pick from the committed re-check (docs/results.md, "The detector's
+    threshold"): the highest mean of MMA@1, MMA@3 and H@3 among the ratios keeping >= 75 % of 0.001's keypoints."""
+    import json
+
+    from kornia_sobelnet.feature import CONFIG_SCORE_RATIO
+
+    runs = {r: json.loads((RESULTS / f"val_sr067_{r}.json").read_text())["summary"]["sobelnet"]["all"]
+            for r in ("0.001", "0.005", "0.01", "0.02")}
+    floor = 0.75 * runs["0.001"]["kpts"]
+    passing = {r: (s["mma1"] + s["mma3"] + s["h3"]) / 3 for r, s in runs.items() if s["kpts"] >= floor}
+    assert float(max(passing, key=passing.get)) == CONFIG_SCORE_RATIO["lite"]
+    shipped = json.loads((RESULTS / "val_homography.json").read_text())["meta"]["score_ratio"]
+    assert shipped["sobelnet"] == CONFIG_SCORE_RATIO["lite"]  # the default's result files ran at it

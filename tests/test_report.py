@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -43,9 +44,59 @@ def test_a_changed_number_is_caught_and_regenerated(tmp_path, capsys):
     assert main(["bench", "report", "--root", str(root)]) == 0
     after = (root / "README.md").read_text()
     assert after != before and main(["bench", "report", "--root", str(root), "--check"]) == 0
-    # the text outside the generated blocks is untouched
+    # the text outside the generated blocks is untouched, but for its generated inline values
     head, tail = "<!-- report:readme -->", "<!-- /report:readme -->"
-    assert after.split(head)[0] == before.split(head)[0] and after.split(tail)[1] == before.split(tail)[1]
+    assert after.split(head)[0] == before.split(head)[0]
+    assert _without_inline_values(after.split(tail)[1]) == _without_inline_values(before.split(tail)[1])
+    assert after.split(tail)[1] != before.split(tail)[1]  # "Where we stand" quotes the changed number
+
+
+def _without_inline_values(text: str) -> str:
+    return re.sub(r"(<!-- n:.+? -->).*?(<!-- /n -->)", r"\1\2", text)
+
+
+def test_inline_values_in_running_text_are_generated_and_checked(tmp_path, capsys):
+    """A number in a sentence (``<!-- n:SPEC -->``) is rewritten from its JSON like a table, and --check names it."""
+    root = _copy_project(tmp_path)
+    src = root / "docs" / "results" / "val_homography.json"
+    data = json.loads(src.read_text())
+    ours = data["summary"]["sobelnet"]["all"]["mma1"]
+    peers = json.loads((root / "docs" / "results" / "val_homography_peers.json").read_text())
+    theirs = peers["summary"]["sift"]["all"]["mma1"]
+    readme = root / "README.md"
+    spec = "val_homography:sobelnet:all:mma1 / val_homography_peers:sift:all:mma1"
+    readme.write_text(readme.read_text() + f"\nMMA@1 <!-- n:val_homography:sobelnet:all:mma1 -->0.0<!-- /n --> is"
+                      f" <!-- n:{spec} -->9.99<!-- /n -->x RootSIFT's, <!-- n:val_homography_peers:sift:all:mma1 - "
+                      f"val_homography:sobelnet:all:mma1|+.2f -->0<!-- /n --> behind.\n")
+    assert main(["bench", "report", "--root", str(root), "--check"]) == 1
+    out = capsys.readouterr().out
+    assert f"README.md:n:{spec}" in out and "README.md:n:val_homography:sobelnet:all:mma1" in out
+    assert main(["bench", "report", "--root", str(root)]) == 0
+    tail = readme.read_text().rsplit("\nMMA@1 ", 1)[1]
+    assert tail == (f"<!-- n:val_homography:sobelnet:all:mma1 -->{ours:.1f}<!-- /n --> is <!-- n:{spec} -->"
+                    f"{ours / theirs:.2f}<!-- /n -->x RootSIFT's, <!-- n:val_homography_peers:sift:all:mma1 - "
+                    f"val_homography:sobelnet:all:mma1|+.2f -->{theirs - ours:+.2f}<!-- /n --> behind.\n")
+    assert main(["bench", "report", "--root", str(root), "--check"]) == 0
+    data["summary"]["sobelnet"]["all"]["mma1"] = ours + 1.0  # the JSON changes: the sentence is out of date
+    src.write_text(json.dumps(data))
+    assert main(["bench", "report", "--root", str(root), "--check"]) == 1
+
+
+@pytest.mark.parametrize("spec, match", [
+    ("val_homography:sobelnet:all:nope", "has no number at sobelnet, all, nope"),
+    ("val_homography:[sobelnet,sobelnet-ms]:all:mma1", "needs min, max or range"),
+    ("no_such_file:sobelnet:all:mma1", "no_such_file.json is missing"),
+    ("val_homography:sobelnet:mma1", "expected SOURCE:METHOD:SPLIT:KEY"),
+    ("val_homography:sobelnet:all:mma1|q", "bad format"),
+])
+def test_a_bad_inline_value_names_its_line(tmp_path, spec, match):
+    root = _copy_project(tmp_path)
+    readme = root / "README.md"
+    lines = readme.read_text().count("\n")
+    readme.write_text(readme.read_text() + f"a <!-- n:{spec} -->1<!-- /n -->\n")
+    with pytest.raises(ValueError, match=match) as err:
+        update_files(root, check=True)
+    assert f"README.md:{lines + 1}:" in str(err.value)
 
 
 def test_import_keeps_meta_and_summary_without_pairs(tmp_path):
@@ -83,20 +134,27 @@ def test_unknown_block_is_an_error(tmp_path):
 
 
 def test_each_source_line_names_the_score_ratio_its_run_used():
-    """A result file of ours records its detector threshold (bench's run_meta); files written before that record
-    ran at 0.001 unless their command set --score-ratio; a file with no method of ours names none."""
+    """A result file of ours records each method's detector threshold (bench's run_meta: the config's default, or
+    --score-ratio); files of 0.6.3-0.6.6 record one number; files before that ran at 0.001 unless their command set
+    --score-ratio; a file with no method of ours names none."""
     from types import SimpleNamespace
 
     from kornia_sobelnet import __version__
     from kornia_sobelnet.bench.cli import run_meta
-    from kornia_sobelnet.bench.report import _score_ratio
-    from kornia_sobelnet.detector import detector_default_conf
+    from kornia_sobelnet.bench.report import _score_ratio, _score_ratio_text
+    from kornia_sobelnet.feature import default_score_ratio
 
-    meta = run_meta(SimpleNamespace(command="kornia-sobelnet bench homography X", score_ratio=None), ["sobelnet"])
-    assert meta["score_ratio"] == detector_default_conf["score_ratio"] and meta["version"] == __version__
-    assert run_meta(SimpleNamespace(score_ratio=0.05), ["sobelnet"])["score_ratio"] == 0.05
-    ours = {"summary": {"sobelnet": {}}}
-    assert _score_ratio({**ours, "meta": meta}) == detector_default_conf["score_ratio"]
+    meta = run_meta(SimpleNamespace(command="kornia-sobelnet bench homography X", score_ratio=None),
+                    ["sobelnet", "sobelnet-paper", "sobelnet-rot", "sift"])
+    assert meta["score_ratio"] == {"sobelnet": default_score_ratio("lite"), "sobelnet-paper": default_score_ratio(
+        "paper"), "sobelnet-rot": default_score_ratio("lite")} and meta["version"] == __version__
+    assert run_meta(SimpleNamespace(score_ratio=0.05), ["sobelnet", "sobelnet-fast"])["score_ratio"] == {
+        "sobelnet": 0.05, "sobelnet-fast": 0.05}
+    ours = {"summary": {"sobelnet": {}, "sobelnet-paper": {}}}
+    assert _score_ratio({**ours, "meta": meta}) == meta["score_ratio"]
+    assert _score_ratio_text({"sobelnet": 0.005, "sobelnet-paper": 0.01}) == "0.005 (sobelnet-paper 0.01)"
+    assert _score_ratio_text({"sobelnet-paper": 0.01}) == "0.01" and _score_ratio_text(0.01) == "0.01"
+    assert _score_ratio({**ours, "meta": {"score_ratio": 0.01}}) == 0.01  # a file of 0.6.3-0.6.6
     assert _score_ratio({**ours, "meta": {"command": "kornia-sobelnet bench homography X --score-ratio 0.02"}}) == 0.02
     assert _score_ratio({**ours, "meta": {"command": "kornia-sobelnet bench homography X"}}) == 0.001
     assert _score_ratio({"rows": [{"method": "sobelnet"}], "meta": {"command": "bench speed"}}) == 0.001

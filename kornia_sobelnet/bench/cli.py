@@ -11,9 +11,9 @@ from pathlib import Path
 import torch
 
 from .. import __version__
-from ..detector import detector_default_conf
 from ..errors import require_extra
 from ..factory import image_scales_arg, upright_arg
+from ..feature import CONFIG_SCORE_RATIO
 from .extractors import DEFAULT_METHODS, METHODS, PeerUnavailable, build_extractor, method_image_scales
 
 __all__ = ["add_bench_parser", "markdown_table"]
@@ -61,9 +61,9 @@ def _report_skipped(skipped: dict[str, str]) -> str:
 def run_meta(args, methods=()) -> dict:
     """What a result file needs to be read without its log: the command, when, the package and torch versions,
     threads, the CPU's native bf16 and, for our methods, the DesNet precision that ran (``auto`` resolved), the
-    ``image_scales`` each extracted at (``"0.75,0.5"``) and the detector's ``score_ratio``."""
+    ``image_scales`` each extracted at (``"0.75,0.5"``) and the detector's ``score_ratio`` of each."""
     from ..feature import native_cpu_bf16, resolve_precision
-    from .extractors import SOBELNET_METHODS
+    from .extractors import SOBELNET_METHODS, method_score_ratio
 
     amp = getattr(args, "precision", "fp32")
     cpu = torch.device("cpu")
@@ -78,8 +78,8 @@ def run_meta(args, methods=()) -> dict:
             "torch": torch.__version__, "threads": getattr(args, "threads", torch.get_num_threads()),
             "cpu": platform.processor() or platform.machine(), "cpu_native_bf16": native_cpu_bf16(),
             "desnet_precision": precision, "image_scales": scales, "version": __version__,
-            "score_ratio": detector_default_conf["score_ratio"] if getattr(args, "score_ratio", None) is None
-            else float(args.score_ratio)}
+            "score_ratio": {m: method_score_ratio(m, getattr(args, "score_ratio", None))
+                            for m in methods if m.startswith("sobelnet")}}
 
 
 def _finish(args, name: str, payload: dict, skipped: dict[str, str]) -> Path:
@@ -454,8 +454,8 @@ def add_bench_parser(sub) -> None:
         p.add_argument("--max-keypoints", type=kp_type, default=max_kp, help=kp_help)
         p.add_argument("--nms-size", type=int, default=nms, help="SobelNet NMS window")
         p.add_argument("--score-ratio", type=float, default=None,
-                       help="SobelNet's relative score threshold (default: the detector's, "
-                            f"{detector_default_conf['score_ratio']})")
+                       help="SobelNet's relative score threshold (default: each config's own, "
+                            + ", ".join(f"{c} {r:g}" for c, r in CONFIG_SCORE_RATIO.items()) + ")")
         p.add_argument("--weights", default=None, help="SobelNet/DesNet weights folder (default: packaged)")
         p.add_argument("--image-scales", type=image_scales_arg, default=None, metavar="S[,S...]",
                        help="our methods detect and describe on the image resized by each scale (default: each "

@@ -276,6 +276,16 @@ SOBELNET_METHODS: dict[str, tuple] = {
 }
 
 
+def method_score_ratio(method: str, score_ratio: float | None = None) -> float:
+    """The detector's ``score_ratio`` one of our methods runs with: ``score_ratio`` (``--score-ratio``), else the
+    package default of its config (:func:`~kornia_sobelnet.feature.default_score_ratio`)."""
+    from ..feature import DEFAULT_CONFIG, default_score_ratio
+
+    if score_ratio is not None:
+        return float(score_ratio)
+    return default_score_ratio(SOBELNET_METHODS.get(method, (None,))[0] or DEFAULT_CONFIG)
+
+
 def method_image_scales(method: str, image_scales: tuple[float, ...] | None = None, upright: bool = True
                         ) -> tuple[float, ...]:
     """The ``image_scales`` one of our methods extracts at (as :func:`_sobelnet` builds it): its own fixed set, else

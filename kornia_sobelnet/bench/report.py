@@ -3,19 +3,23 @@ r"""``kornia-sobelnet bench report``: the results tables of README.md and docs/r
 The benchmarks write JSON (``bench homography|multiview|speed --out DIR``); ``bench report --import DIR/x.json
 --name NAME`` copies one into ``docs/results/NAME.json`` (its ``meta`` and summary, without the per-pair rows), and
 ``bench report`` rewrites every block between ``<!-- report:TABLE -->`` and ``<!-- /report:TABLE -->`` in the
-Markdown files from those files, with the command that made each source under the table. ``--check`` changes
-nothing and fails, naming the block, when a file's table differs from what its JSON gives (a test runs it).
+Markdown files from those files, with the command that made each source under the table. A number in running text
+is generated the same way: ``<!-- n:SOURCE:METHOD:SPLIT:KEY -->69.1<!-- /n -->`` is rewritten with that value of
+``docs/results/SOURCE.json`` (``A - B``: a difference, ``A / B``: a ratio; ``|FORMAT`` a Python format spec, default
+``.1f``; see :func:`inline_value`). ``--check`` changes nothing and fails, naming the block or the inline value,
+when a file's text differs from what its JSON gives (a test runs it).
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["TABLES", "import_result", "render", "update_files", "REPORT_FILES"]
+__all__ = ["TABLES", "import_result", "inline_value", "render", "update_files", "REPORT_FILES"]
 
 #: the Markdown files (relative to the repository root) whose report blocks are generated
 REPORT_FILES = ("README.md", "docs/results.md", "docs/collections.md", "docs/training.md")
@@ -68,21 +72,24 @@ class _Ctx:
         return self.cache[name]
 
 
-def _value(data: dict, method: str, split: str, key: str) -> str:
+def _lookup(data: dict, method: str, split: str, key: str):
+    """The value of ``key`` for ``method`` (and ``split``) in a result file; None where it has none."""
     if "summary" in data:  # homography / multiview
         s = data["summary"].get(method, {}).get(split)
-        if s is None:
-            return "-"
-        v = s.get(key)
-    elif "@" in method:  # throughput: rows of (method, mode), the row's method is "method@mode"
+        return None if s is None else s.get(key)
+    if "@" in method:  # throughput: rows of (method, mode), the row's method is "method@mode"
         name, mode = method.split("@", 1)
         hits = [r for r in data["rows"] if r["method"] == name and r["mode"] == mode]
-        v = hits[0].get(key) if hits else None
+        return hits[0].get(key) if hits else None
+    size, part, k = key.split(":")  # speed: rows of (method, part, size), e.g. 640x480:extract:p90_ms
+    hits = [r for r in data["rows"] if r["method"] == method and r["part"] == part and r["size"] == size]
+    return hits[0].get(k) if hits else None
+
+
+def _value(data: dict, method: str, split: str, key: str) -> str:
+    v = _lookup(data, method, split, key)
+    if "summary" not in data and "@" in method:  # throughput
         return "-" if v is None else f"{v:.2f}" if key != "images" else f"{v}"
-    else:  # speed: rows of (method, part, size)
-        size, part, k = key.split(":")  # e.g. 640x480:extract:p90_ms
-        hits = [r for r in data["rows"] if r["method"] == method and r["part"] == part and r["size"] == size]
-        v = hits[0].get(k) if hits else None
     if v is None:
         return "-"
     if isinstance(v, dict):  # a paired difference (bench paired): mean [interval]
@@ -118,16 +125,29 @@ def _command_option(data: dict, flag: str) -> str | None:
     return args[args.index(flag) + 1] if flag in args[:-1] else None
 
 
-def _score_ratio(data: dict) -> float | None:
+def _score_ratio(data: dict) -> float | dict[str, float] | None:
     """The SobelNet ``score_ratio`` a result file's methods of ours ran with (None: it has none of ours): the one its
-    meta records, else its command's ``--score-ratio``, else :data:`SCORE_RATIO_BEFORE_0_6_3`."""
+    meta records (since 0.6.7 one per method, the configs' defaults differ), else its command's ``--score-ratio``,
+    else :data:`SCORE_RATIO_BEFORE_0_6_3`."""
     if not any(m.startswith("sobelnet") for m in _methods(data)):
         return None
     meta = data.get("meta", {})
+    if isinstance(meta.get("score_ratio"), dict):
+        return {str(m): float(r) for m, r in meta["score_ratio"].items()}
     if "score_ratio" in meta:
         return float(meta["score_ratio"])
     given = _command_option(data, "--score-ratio")
     return SCORE_RATIO_BEFORE_0_6_3 if given is None else float(given)
+
+
+def _score_ratio_text(ratio: float | dict[str, float]) -> str:
+    """A source line's ``score_ratio``: one number, or the ``sobelnet`` method's (else the first) and the methods that
+    ran at another, e.g. ``0.005 (sobelnet-paper 0.01)``."""
+    if not isinstance(ratio, dict):
+        return f"{ratio:g}"
+    main = ratio.get("sobelnet", next(iter(ratio.values())))
+    others = [f"{m} {r:g}" for m, r in ratio.items() if r != main]
+    return f"{main:g}" + (f" ({', '.join(others)})" if others else "")
 
 
 def _default_scales(data: dict) -> str | None:
@@ -169,7 +189,7 @@ def render(table: Table, ctx: _Ctx) -> str:
         when = f"  # {meta.get('date', '?')}, " + (f"{meta['version']}, " if "version" in meta else "") + \
                f"torch {meta.get('torch', '?')}, {meta.get('threads', '?')} thread(s), " \
                f"native bf16: {'yes' if meta.get('cpu_native_bf16') else 'no'}" + \
-               ("" if ratio is None else f", score_ratio {ratio:g}") + \
+               ("" if ratio is None else f", score_ratio {_score_ratio_text(ratio)}") + \
                ("" if scales is None else f", sobelnet at image_scales {scales}") + f" -> docs/results/{src}.json"
         out += f"{meta.get('command') or '(command not recorded)'}\n{when}\n"
     return out + "```\n"
@@ -180,9 +200,104 @@ def _blocks(text: str) -> list[tuple[str, int, int]]:
             for m in re.finditer(r"<!-- report:([\w-]+) -->\n", text)]
 
 
+_INLINE = re.compile(r"<!-- n:(.+?) -->(.*?)<!-- /n -->")
+_INLINE_AGGREGATES = ("min", "max", "range")
+
+
+def _inline_terms(term: str, ctx: _Ctx) -> list[float]:
+    """The numbers of one ``SOURCE:METHOD:SPLIT:KEY``; a field written ``[a,b,...]`` stands for each of its entries
+    (every combination of the listed fields, in order)."""
+    parts = term.split(":", 3)
+    if len(parts) != 4:
+        raise ValueError(f"inline value {term!r}: expected SOURCE:METHOD:SPLIT:KEY")
+    fields = [p[1:-1].split(",") if p.startswith("[") and p.endswith("]") else [p] for p in parts]
+    values = []
+    for source, method, split, key in itertools.product(*fields):
+        data = ctx.load(source)
+        v = _lookup(data, method, split, key)
+        if v is None and "." in key:  # a paired difference's bound: "mma1.lo"
+            base, sub = key.rsplit(".", 1)
+            v = _lookup(data, method, split, base)
+            v = v.get(sub) if isinstance(v, dict) else None
+        elif isinstance(v, dict):  # a paired difference: its mean
+            v = v.get("mean")
+        number = float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+        if number is None:
+            raise ValueError(f"inline value {term!r}: docs/results/{source}.json has no number at {method}, "
+                             f"{split}, {key} (got {v!r})")
+        values.append(number)
+    return values
+
+
+def _inline_term(term: str, ctx: _Ctx) -> float:
+    values = _inline_terms(term, ctx)
+    if len(values) != 1:
+        raise ValueError(f"inline value {term!r}: a list [...] needs min, max or range")
+    return values[0]
+
+
+def inline_value(spec: str, ctx: _Ctx) -> str:
+    """The text of an inline value ``<!-- n:SPEC -->...<!-- /n -->``. ``SPEC`` is ``TERM``, ``TERM - TERM``,
+    ``TERM / TERM``, or ``min|max|range TERM TERM ...`` (``range``: ``lo-hi``), then optionally ``|FORMAT`` (a format
+    spec; default ``.1f``, a ratio's ``.2f``); each ``TERM`` is ``SOURCE:METHOD:SPLIT:KEY`` of
+    ``docs/results/SOURCE.json`` (a speed file's ``SPLIT`` is ignored and its ``KEY`` is ``SIZE:PART:FIELD``; a paired
+    difference gives its mean, ``KEY.lo`` / ``KEY.hi`` its range); with ``min``, ``max`` and ``range`` a field may list
+    several, ``[a,b,c]``.
+
+    Example:
+        >>> from pathlib import Path
+        >>> ctx = _Ctx(Path("."), {"val": {"summary": {"a": {"all": {"mma3": 84.51}}, "b": {"all": {"mma3": 90.1}}}}})
+        >>> inline_value("val:a:all:mma3", ctx), inline_value("val:b:all:mma3 - val:a:all:mma3", ctx)
+        ('84.5', '5.6')
+        >>> inline_value("val:a:all:mma3 / val:b:all:mma3", ctx), inline_value("val:a:all:mma3|.0f", ctx)
+        ('0.94', '85')
+        >>> inline_value("range val:[b,a]:all:mma3", ctx), inline_value("max val:a:all:mma3 val:b:all:mma3", ctx)
+        ('84.5-90.1', '90.1')
+        >>> ctx.cache["p"] = {"summary": {"r": {"all": {"mma1": {"mean": 1.02, "lo": 0.7, "hi": 1.37}}}}}
+        >>> inline_value("p:r:all:mma1|+.1f", ctx), inline_value("p:r:all:mma1.lo", ctx)
+        ('+1.0', '0.7')
+    """
+    body, _, fmt = spec.strip().partition("|")
+    words = body.split()
+    agg = words[0] if words and words[0] in _INLINE_AGGREGATES else None
+    if agg and len(words) >= 2:
+        values = [v for t in words[1:] for v in _inline_terms(t, ctx)]
+    elif len(words) == 3 and words[1] in "-/":
+        a, b = _inline_term(words[0], ctx), _inline_term(words[2], ctx)
+        if words[1] == "/" and b == 0:
+            raise ValueError(f"inline value {spec!r}: division by zero")
+        values = [a - b if words[1] == "-" else a / b]
+    elif len(words) == 1:
+        values = [_inline_term(words[0], ctx)]
+    else:
+        raise ValueError(f"inline value {spec!r}: expected TERM, TERM - TERM, TERM / TERM or "
+                         f"{'|'.join(_INLINE_AGGREGATES)} TERM ..., then |FORMAT")
+    fmt = fmt.strip() or (".2f" if len(words) == 3 and words[1] == "/" else ".1f")
+    try:
+        if agg == "range":
+            return f"{format(min(values), fmt)}-{format(max(values), fmt)}"
+        return format({"min": min, "max": max}.get(agg, lambda v: v[0])(values), fmt)
+    except ValueError as e:
+        raise ValueError(f"inline value {spec!r}: bad format {fmt!r} ({e})") from None
+
+
+def _fill_inline(text: str, rel: str, ctx: _Ctx, changed: list[str]) -> str:
+    """``text`` with every inline value rewritten; the ones that change are appended to ``changed``."""
+    def fill(m: re.Match) -> str:
+        try:
+            value = inline_value(m[1], ctx)
+        except (ValueError, FileNotFoundError) as e:
+            raise ValueError(f"{rel}:{text.count(chr(10), 0, m.start()) + 1}: {e}") from None
+        if value != m[2]:
+            changed.append(f"{rel}:n:{m[1].strip()}")
+        return f"<!-- n:{m[1]} -->{value}<!-- /n -->"
+
+    return _INLINE.sub(fill, text)
+
+
 def update_files(root: str | Path, check: bool = False) -> list[str]:
-    """Regenerate the report blocks of :data:`REPORT_FILES` under ``root``; return the blocks that changed (with
-    ``check``: that would change; nothing is written)."""
+    """Regenerate the report blocks and the inline values of :data:`REPORT_FILES` under ``root``; return those that
+    changed (with ``check``: that would change; nothing is written)."""
     root = Path(root)
     ctx = _Ctx(root)
     changed = []
@@ -197,6 +312,7 @@ def update_files(root: str | Path, check: bool = False) -> list[str]:
             if new[start:end] != body:
                 changed.append(f"{rel}:{name}")
                 new = new[:start] + body + new[end:]
+        new = _fill_inline(new, rel, ctx, changed)
         if new != text and not check:
             path.write_text(new)
     return changed
@@ -395,14 +511,36 @@ def _lite_finetune_rows(root: Path) -> tuple[Row, ...]:
                     for run, (what, how) in _FT_RUNS.items() for st in _steps(root, f"val_lite_{run}_")))
 
 
-def _paired_rows(source: str, against: str) -> Callable[[Path], tuple[Row, ...]]:
+def _paired_rows(source: str, against: str, runs: dict | None = None) -> Callable[[Path], tuple[Row, ...]]:
     """The rows of a ``bench paired`` result file (``docs/results/<source>.json``), one per compared snapshot
-    (``<run>_<step>``), in the file's order."""
+    (``<run>_<step>``, the run described in ``runs``, default :data:`_FT_RUNS`), in the file's order."""
+    runs = _FT_RUNS if runs is None else runs
+
     def rows(root: Path) -> tuple[Row, ...]:
         names = json.loads((root / "docs" / "results" / f"{source}.json").read_text())["summary"]
-        return tuple(Row(f"{_FT_RUNS[n.split('_')[0]][0]}, step +{n.rsplit('_', 1)[1]}, minus {against}", source, n)
+        return tuple(Row(f"{runs[n.split('_')[0]][0]}, step +{n.rsplit('_', 1)[1]}, minus {against}", source, n)
                      for n in names)
     return rows
+
+
+#: the localisation fine-tunes of the ``lite`` SobelNet (0.6.7): what each run's teacher is, and the option
+_LOC_RUNS = {"locA": ("teacher: 0.5.0's `fast` SobelNet", "`teacher_weights=kornia_sobelnet/weights/sobelnet_fast.pth`"),
+             "locB": ("teacher: the start itself", "`teacher_weights=` the start's file")}
+
+
+def _lite_localisation_rows(root: Path) -> tuple[Row, ...]:
+    """0.6.6's ``lite`` SobelNet at the default's settings (``val_homography_066``), then the snapshots of the
+    two localisation fine-tunes (``docs/results/val_lite_loc<A|B>_<step>.json``), the shipped DesNet in every row."""
+    shipped = _shipped(root).get("sobelnet_lite_loc_runs", {}).get("shipped")
+
+    def label(run: str, what: str, st: int) -> str:
+        text = f"+ localisation term, {what}, step +{st}"
+        return f"**{text} (shipped)**" if shipped == f"{run}_{st}" else text
+
+    return ((Row("`sobelnet_lite.pth` of 0.6.0-0.6.6 (step 900 of its run), the start of both runs",
+                 "val_homography_066", "sobelnet"),)
+            + tuple(Row(label(run, what, st), f"val_lite_{run}_{st}", "sobelnet")
+                    for run, (what, _) in _LOC_RUNS.items() for st in _steps(root, f"val_lite_{run}_")))
 
 
 def _paired_cols(*metrics: tuple[str, str]) -> tuple[Col, ...]:
@@ -411,6 +549,14 @@ def _paired_cols(*metrics: tuple[str, str]) -> tuple[Col, ...]:
     return tuple(Col(f"{what}: difference [95 % range]", key) for what, key in metrics) + (Col("pairs", "pairs"),)
 
 
+#: the columns of a snapshot table at the default's settings, and what its note says of them (0.6.4-0.6.6's threshold)
+_SNAPSHOT_COLS = _CHECK_COLS + (Col("viewpoint MMA@1 / @3", "mma1/mma3", split="v"),
+                                Col("zoom 1.68+ MMA@1 / @3", "mma1/mma3", split="zoom_1.68+"))
+_AT_DEFAULT_0_6_6 = ("Validation benchmark at the default's settings of 0.6.4-0.6.6 (`image_scales=(0.75, 0.5)`, 2048 "
+                     "keypoints, NMS 5, score_ratio 0.01)")
+_PAIRED_NOTE = ("Each snapshot's validation result minus the start's, pair by pair (the same 200 pairs, the default's "
+                "settings), and the 2.5-97.5 % range of the mean difference over 2000 resamplings of the pairs "
+                "(`bench paired`)")
 _PAIRED_COLS = _paired_cols(("MMA@1", "mma1"), ("MMA@3", "mma3"), ("H@3", "h3"), ("mean of the three", "mean3"))
 
 
@@ -546,25 +692,61 @@ TABLES: dict[str, Table] = {
         _CHECK_COLS, note="Validation benchmark, the 0.5.0 `fast` DesNet in every row, 2048 keypoints, NMS 5. "
                           "SobelNet GMACs at 640x480: `fast` 0.108, `lite` 0.138, one level 0.088. Chosen: the "
                           "highest mean of MMA@1, MMA@3 and H@3."),
-    "lite_finetune": Table(_lite_finetune_rows,
-                           _CHECK_COLS + (Col("viewpoint MMA@1 / @3", "mma1/mma3", split="v"),
-                                          Col("zoom 1.68+ MMA@1 / @3", "mma1/mma3", split="zoom_1.68+")),
-                           note="Validation benchmark at the default's settings (`image_scales=(0.75, 0.5)`, 2048 "
-                                "keypoints, NMS 5, score_ratio 0.01), the shipped `lite` SobelNet in every row. "
-                                "Chosen: the highest mean of MMA@1, MMA@3 and H@3."),
+    "lite_finetune": Table(_lite_finetune_rows, _SNAPSHOT_COLS,
+                           note=f"{_AT_DEFAULT_0_6_6}, the shipped `lite` SobelNet in every row. Chosen: the highest "
+                                "mean of MMA@1, MMA@3 and H@3."),
     "lite_finetune_paired": Table(_paired_rows("paired_lite_ft", "the start"), _PAIRED_COLS, precision_col=False,
-                                  note="Each snapshot's validation result minus the start's, pair by pair (the same "
-                                       "200 pairs, the default's settings), and the 2.5-97.5 % range of the mean "
-                                       "difference over 2000 resamplings of the pairs (`bench paired`): a range "
-                                       "that excludes 0 is a difference the validation set can see."),
+                                  note=f"{_PAIRED_NOTE}: a range that excludes 0 is a difference the validation set "
+                                       "can see."),
     "lite_finetune_control": Table(_paired_rows("paired_lite_ft_control", "the control's step +4000"), _PAIRED_COLS,
                                    precision_col=False,
                                    note="`ftC`'s snapshots minus the control run's best snapshot (`ftB` step +4000, "
                                         "the highest mean of its four), pair by pair, as above."),
+    "levers": Table((
+        Row("0.4.0's `fast` SobelNet: the start of the detector rows", "val_sobelnet_040", "sobelnet"),
+        Row("a detector that localises: + the localisation term (0.5.0, shipped)", "val_loc5_600", "sobelnet"),
+        Row("a detector that localises: 8 channels, ALIKED-t16's keypoint map as the teacher (0.5.0, dropped)",
+            "val_fast8_aliked_t16_400", "sobelnet"),
+        Row("a detector that localises: ALIKED-n16's keypoint map as the teacher (0.5.0, dropped)",
+            "val_kp_aliked_n16_200", "sobelnet"),
+        Row("`lite` DesNet, step 3000: the start of the descriptor rows", "val_lite_ds2_3000", "sobelnet"),
+        Row("a descriptor teacher that is a descriptor: ALIKED-n16's SDDH descriptors, +100 (0.6.1, dropped)",
+            "val_lite_sddh_100", "sobelnet"),
+        Row("a wider DesNet at lower resolution: 128 channels at 1/16, step 1250 (0.6.1, dropped)",
+            "val_lite_w16_1250", "sobelnet"),
+        Row("a longer schedule: the `lite` DesNet at step 4500 (0.6.1, shipped to 0.6.5)", "val_lite_ds2_4500",
+            "sobelnet"),
+        Row("0.6.5's networks at one scale: the start of the multi-scale rows", "val_homography_065",
+            "sobelnet-one-scale"),
+        Row("a second scale that costs little: `image_scales=(0.75, 0.5)` (0.6.4, shipped)", "val_homography_065",
+            "sobelnet"),
+        Row("the DesNet trained across the two levels (0.6.6, shipped)", "val_homography_066", "sobelnet"),
+        Row("the `lite` SobelNet's localisation fine-tune (0.6.7, shipped), at the rows' score_ratio 0.01",
+            "val_sr067_0.01", "sobelnet"),
+        Row("**the default** (0.6.7): the same at its re-checked score_ratio 0.005", "val_homography", "sobelnet"),
+        Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True),
+        Row("ALIKED-t16", "val_homography_peers", "aliked-t16", peer=True)),
+        (Col("%Rep@3", "rep"), Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
+         Col("kpts", "kpts")),
+        note="Validation benchmark, 2048 keypoints, NMS 5, mutual NN. Each group of rows against its own start in "
+             "the same protocol: the detector rows with the `fast` DesNet at one scale, the descriptor rows with "
+             "the `lite` SobelNet at one scale (both at the `score_ratio` of their time, 0.001), the last rows at "
+             "the default's scales and score_ratio 0.01, then the default; the source lines name each file's "
+             "threshold and scales."),
+    "lite_localisation": Table(_lite_localisation_rows, _SNAPSHOT_COLS,
+                               note=f"{_AT_DEFAULT_0_6_6}, the 0.6.6 `desnet_lite.pth` in every row. Chosen by the "
+                                    "rule written before the runs (docs/training.md)."),
+    "lite_localisation_paired": Table(_paired_rows("paired_lite_loc", "the start", _LOC_RUNS), _PAIRED_COLS,
+                                      precision_col=False, note=f"{_PAIRED_NOTE}."),
     "multiview_paired": Table(_paired_rows("paired_multiview", "0.6.5's DesNet"), _paired_cols(
         ("AUC@5", "auc5"), ("AUC@10", "auc10"), ("AUC@20", "auc20"), ("%F-recall", "f_recall")), precision_col=False,
-        note="The default's multi-view result (the table above) minus the same run with the `desnet_lite.pth` of "
+        note="0.6.6's default (its DesNet, 0.6.0-0.6.6's SobelNet) minus the same run with the `desnet_lite.pth` of "
              "0.6.1-0.6.5, the pose AUCs recomputed on each of 2000 resamplings of the 44 pairs (`bench paired`)."),
+    "multiview_paired_sobelnet": Table(_paired_rows("paired_multiview_sobelnet", "0.6.6's SobelNet", _LOC_RUNS),
+                                       _paired_cols(("AUC@5", "auc5"), ("AUC@10", "auc10"), ("AUC@20", "auc20"),
+                                                    ("%F-recall", "f_recall")), precision_col=False,
+                                       note="The default's multi-view result (the table above) minus 0.6.6's "
+                                            "default (the same DesNet), as above."),
     "scale_mnn_validation": _scale_mnn_table("val_homography{peers}", "val_scale_mnn{peers}"),
     "scale_mnn_test": _scale_mnn_table("test_homography{peers}", "test_scale_mnn{peers}"),
     "zoom_validation": _zoom_table("val_homography{peers}"),
@@ -652,6 +834,16 @@ TABLES: dict[str, Table] = {
                                 note="Validation benchmark, the networks of 0.6.4 (the `lite` DesNet of 0.6.1-0.6.5) at the "
                                      "default `image_scales=(0.75, 0.5)`, NMS 5, 2048 keypoints, mutual NN. The same "
                                      "rule as above: at least 75 % of 0.001's keypoints (1074 of 1432)."),
+    "score_ratio_067": Table((*(Row(f"score_ratio {r:g}" + (" (the default of 0.6.3-0.6.6)" if r == 0.01 else ""),
+                                     f"val_sr067_{r:g}", "sobelnet") if r != 0.005 else
+                                 Row("**score_ratio 0.005 (the default since 0.6.7)**", "val_sr067_0.005", "sobelnet")
+                                 for r in (0.001, 0.005, 0.01, 0.02)),
+                              Row("control: 0.6.6's SobelNet at score_ratio 0.005", "val_sobelnet066_sr0.005",
+                                  "sobelnet"),
+                              Row("OpenCV RootSIFT", "val_homography_peers", "sift")), _CHECK_COLS,
+                             note="Validation benchmark, 0.6.7's SobelNet and 0.6.6's DesNet at the default "
+                                  "`image_scales=(0.75, 0.5)`, NMS 5, 2048 keypoints, mutual NN. The same rule as "
+                                  "above: at least 75 % of 0.001's keypoints."),
     "rotation_scales": Table((Row("**rotation variant, `image_scales=(1.0,)` (its default)**", "rot_val", "sobelnet-rot"),
                               Row("rotation variant, `image_scales=(0.75, 0.5)`", "rot_val_scales_0.75_0.5",
                                   "sobelnet-rot")),
