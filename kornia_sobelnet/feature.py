@@ -333,7 +333,8 @@ class SobelNetDesNet(LocalFeature):
             randomly initialised networks.
         num_features: keypoint slots per image (top-k).
         nms_size: NMS window (paper: 15 for HPatches, 3 for FM-Bench / ETH).
-        score_ratio: scores below ``score_ratio * max`` are dropped.
+        score_ratio: scores below ``score_ratio * max`` are dropped; None: the config's (:func:`default_score_ratio`:
+            ``lite`` 0.005, ``fast`` / ``paper`` 0.01).
         config: named architecture, ``paper`` (the paper's networks, 6.7 GMACs at 640x480) or ``fast`` (3x3
             SobelNet with two convs per level, half-width DesNet, 1.2 GMACs); see docs/benchmarks.md for their
             speed and accuracy.

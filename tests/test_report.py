@@ -88,6 +88,7 @@ def test_inline_values_in_running_text_are_generated_and_checked(tmp_path, capsy
     ("no_such_file:sobelnet:all:mma1", "no_such_file.json is missing"),
     ("val_homography:sobelnet:mma1", "expected SOURCE:METHOD:SPLIT:KEY"),
     ("val_homography:sobelnet:all:mma1|q", "bad format"),
+    ("speed:sobelnet:-:median_ms", "has no number at sobelnet, -, median_ms"),
 ])
 def test_a_bad_inline_value_names_its_line(tmp_path, spec, match):
     root = _copy_project(tmp_path)

@@ -81,6 +81,8 @@ def _lookup(data: dict, method: str, split: str, key: str):
         name, mode = method.split("@", 1)
         hits = [r for r in data["rows"] if r["method"] == name and r["mode"] == mode]
         return hits[0].get(key) if hits else None
+    if key.count(":") != 2:  # a speed file's key is SIZE:PART:FIELD
+        return None
     size, part, k = key.split(":")  # speed: rows of (method, part, size), e.g. 640x480:extract:p90_ms
     hits = [r for r in data["rows"] if r["method"] == method and r["part"] == part and r["size"] == size]
     return hits[0].get(k) if hits else None
@@ -778,10 +780,10 @@ TABLES: dict[str, Table] = {
              "8-bit 640x480 image, 2 threads, idle; each speed run times OpenCV SIFT too, so x SIFT is within its "
              "run). The rows with their own speed run use `--weights` folders of the runs in docs/training.md, or "
              "`--image-scales`; the thread policy of `realtime=True` in every row. The two `--weights` rows ran "
-             "in 0.6.1 at one scale and score_ratio 0.001 (their run folders were not kept); every other row of ours "
-             "ran at 0.01 (each source line names its score_ratio and the default's image_scales). The default, "
-             "one-scale and coarser-scale rows run the 0.6.6 DesNet (`desnet_lite.pth` fine-tuned with the "
-             "cross-level loss); the other `lite` rows ran before it."),
+             "in 0.6.1 at one scale and score_ratio 0.001 (their run folders were not kept). The default, "
+             "one-scale and coarser-scale rows run 0.6.7's networks (the localisation fine-tuned SobelNet, 0.6.6's "
+             "cross-level DesNet) at `lite`'s score_ratio of 0.6.7, 0.005; the other `lite` rows ran before them, "
+             "at 0.01 (each source line names its score_ratio and the default's image_scales)."),
     "scale_sets": Table(tuple(Row(label, source, method, tag=f"_scales_{tag}", tag_method="sobelnet")
                               for label, source, method, tag in _SCALE_SETS),
         (Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
@@ -820,7 +822,7 @@ TABLES: dict[str, Table] = {
                             Row("NMS 9", "val_ms_nms9", "sobelnet")), _CHECK_COLS,
                            note="The default of 0.6.4 (`image_scales=(0.75, 0.5)`, score_ratio 0.01) in every row, with "
                                 "the `lite` DesNet of 0.6.1-0.6.5; 2048 keypoints, mutual NN, RANSAC 3 px."),
-    "score_ratio": Table((*(Row(f"**score_ratio {r:g} (default)**" if r == 0.01 else f"score_ratio {r:g}"
+    "score_ratio": Table((*(Row(f"**score_ratio {r:g} (chosen in 0.6.3)**" if r == 0.01 else f"score_ratio {r:g}"
                                 + (" (the default before 0.6.3)" if r == 0.001 else ""), f"val_sr{r:g}", "sobelnet")
                             for r in _SCORE_RATIOS),
                           Row("OpenCV RootSIFT", "val_homography_peers", "sift")), _CHECK_COLS,
@@ -828,7 +830,7 @@ TABLES: dict[str, Table] = {
                               "Chosen by the rule stated before these runs: the highest mean of MMA@1, MMA@3 and "
                               "H@3 among the ratios that keep at least 75 % of 0.001's keypoints (1152 of 1536)."),
     "score_ratio_scales": Table((*(Row(f"score_ratio {r:g}", f"val_ms_sr{r:g}", "sobelnet") for r in (0.001, 0.005)),
-                                 Row("**score_ratio 0.01 (default)**", "val_homography_065", "sobelnet"),
+                                 Row("**score_ratio 0.01 (chosen in 0.6.4)**", "val_homography_065", "sobelnet"),
                                  Row("score_ratio 0.02", "val_ms_sr0.02", "sobelnet"),
                                  Row("OpenCV RootSIFT", "val_homography_peers", "sift")), _CHECK_COLS,
                                 note="Validation benchmark, the networks of 0.6.4 (the `lite` DesNet of 0.6.1-0.6.5) at the "
