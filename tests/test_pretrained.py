@@ -106,18 +106,6 @@ def test_shipped_fast_desnet_is_the_recorded_snapshot():
     assert (RESULTS / f"val_snap_{shipped['desnet_fast_step']}.json").is_file()  # it was measured on validation
 
 
-@pytest.mark.skipif(not SHARED_TRAIN.is_dir(), reason="../shared/data/train is not here")
-def test_shipped_fast_desnet_never_trained_on_a_validation_photo():
-    """The run's own train_files.txt (committed) against the collection's held-out split and the validation
-    sources: disjoint."""
-    from kornia_sobelnet.data.dataset import list_images
-    from kornia_sobelnet.data.split import read_file_list, split_files
-
-    trained = set(read_file_list(RESULTS / "desnet_fast_train_files.txt", SHARED_TRAIN))
-    train, held = split_files(list_images(SHARED_TRAIN), SHARED_TRAIN, 0.05)
-    assert trained == set(train) and not trained & set(held)
-
-
 def test_shipped_lite_desnet_is_the_recorded_fine_tune_snapshot():
     """shipped.json names the fine-tune snapshot of the default's DesNet (``<run>_<step>``); the packaged file is that
     step, and that snapshot was measured on validation and compared pair by pair with the start (bench paired)."""
@@ -155,30 +143,22 @@ def test_shipped_lite_sobelnet_is_the_snapshot_its_rule_chose():
 
 
 @pytest.mark.skipif(not SHARED_TRAIN.is_dir(), reason="../shared/data/train is not here")
-def test_shipped_lite_sobelnet_fine_tune_never_trained_on_a_validation_photo():
-    """The list of files the localisation fine-tune trained on (its run's train_files.txt, identical to the DesNet
-    fine-tune's committed list) is the collection's training split, disjoint from its held-out photos."""
+def test_shipped_weights_never_trained_on_a_validation_photo():
+    """The committed training-file lists of the shipped runs (the `fast` DesNet's, the default's DesNet fine-tune
+    ``ftC``, and the list shipped.json names for the SobelNet's localisation fine-tune: the same file) against the
+    collection's held-out split: each is the whole training split, disjoint from the held-out photos."""
     import json
 
     from kornia_sobelnet.data.dataset import list_images
     from kornia_sobelnet.data.split import read_file_list, split_files
 
-    listed = json.loads((RESULTS / "shipped.json").read_text())["sobelnet_lite_run"]["train_files"].split()[0]
-    trained = set(read_file_list(RESULTS.parents[1] / listed, SHARED_TRAIN))
+    sobelnet_list = json.loads((RESULTS / "shipped.json").read_text())["sobelnet_lite_run"]["train_files"].split()[0]
+    lists = {RESULTS / "desnet_fast_train_files.txt", RESULTS / "desnet_lite_ftC_train_files.txt",
+             RESULTS.parents[1] / sobelnet_list}
     train, held = split_files(list_images(SHARED_TRAIN), SHARED_TRAIN, 0.05)
-    assert trained == set(train) and not trained & set(held)
-
-
-@pytest.mark.skipif(not SHARED_TRAIN.is_dir(), reason="../shared/data/train is not here")
-def test_shipped_lite_desnet_fine_tune_never_trained_on_a_validation_photo():
-    """The fine-tune run's train_files.txt (committed) against the collection's held-out split: disjoint, and the
-    whole training split."""
-    from kornia_sobelnet.data.dataset import list_images
-    from kornia_sobelnet.data.split import read_file_list, split_files
-
-    trained = set(read_file_list(RESULTS / "desnet_lite_ftC_train_files.txt", SHARED_TRAIN))
-    train, held = split_files(list_images(SHARED_TRAIN), SHARED_TRAIN, 0.05)
-    assert trained == set(train) and not trained & set(held)
+    for path in sorted(lists):
+        trained = set(read_file_list(path, SHARED_TRAIN))
+        assert trained == set(train) and not trained & set(held), path
 
 
 def test_lite_score_ratio_is_what_its_rule_picks():

@@ -423,9 +423,7 @@ def cmd_paired(args) -> None:
     print(markdown_table(header, rows))
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    meta = {"command": args.command, "date": time.strftime("%Y-%m-%d"), "version": __version__, "base": args.base,
-            "method": args.method, "rounds": args.rounds, "seed": args.seed, "torch": torch.__version__,
-            "threads": torch.get_num_threads()}
+    meta = {**run_meta(args), "base": args.base, "method": args.method, "rounds": args.rounds, "seed": args.seed}
     out.write_text(json.dumps({"meta": meta, "summary": summary}, indent=1) + "\n")  # the runs in their order
     print(f"wrote {out}")
 

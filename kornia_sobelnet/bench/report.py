@@ -496,53 +496,55 @@ _FT_RUNS = {"ftA": ("scale change 0.5-2.0", "`data.transform.scale=[0.5,2.0]`"),
             "ftC": ("scale change 0.5-2.0 + the cross-level circle loss", "`model.cross_level=0.6667`")}
 
 
+def _run_snapshot_rows(root: Path, start: Row, shipped_key: str, runs: dict[str, str]) -> tuple[Row, ...]:
+    """``start``, then the snapshots of each fine-tuning run of ``runs`` (name -> its description), found as
+    ``docs/results/val_lite_<run>_<step>.json``; the one shipped.json's ``<shipped_key>.shipped`` names
+    (``"<run>_<step>"``) in bold."""
+    shipped = _shipped(root).get(shipped_key, {}).get("shipped")  # None: none shipped
+
+    def label(run: str, st: int) -> str:
+        text = f"{runs[run]}, step +{st}"
+        return f"**{text} (shipped)**" if shipped == f"{run}_{st}" else text
+
+    return (start,) + tuple(Row(label(run, st), f"val_lite_{run}_{st}", "sobelnet")
+                            for run in runs for st in _steps(root, f"val_lite_{run}_"))
+
+
 def _lite_finetune_rows(root: Path) -> tuple[Row, ...]:
-    """The ``lite`` DesNet both fine-tuning runs started from, at the default's two scales (``val_lite_ft_start``),
+    """The ``lite`` DesNet the fine-tuning runs started from, at the default's two scales (``val_lite_ft_start``),
     then the runs' snapshots (``docs/results/val_lite_ftA_<step>.json``: a wider scale change;
     ``val_lite_ftB_<step>``: the same recipe on a fresh data stream; ``val_lite_ftC_<step>``: ``ftA`` with the
     cross-level circle loss)."""
-    shipped = _shipped(root).get("desnet_lite_ft_runs", {}).get("shipped")  # "<run>_<step>", None: none shipped
-
-    def label(run: str, what: str, st: int) -> str:
-        text = f"{what}, step +{st}"
-        return f"**{text} (shipped)**" if shipped == f"{run}_{st}" else text
-
-    return ((Row("`desnet_lite.pth` of 0.6.1-0.6.5 (step 4500 of its run), the start of the three runs",
-                 "val_lite_ft_start", "sobelnet"),)
-            + tuple(Row(label(run, f"{what} ({how})", st), f"val_lite_{run}_{st}", "sobelnet")
-                    for run, (what, how) in _FT_RUNS.items() for st in _steps(root, f"val_lite_{run}_")))
+    start = Row("`desnet_lite.pth` of 0.6.1-0.6.5 (step 4500 of its run), the start of the three runs",
+                "val_lite_ft_start", "sobelnet")
+    return _run_snapshot_rows(root, start, "desnet_lite_ft_runs",
+                              {run: f"{what} ({how})" for run, (what, how) in _FT_RUNS.items()})
 
 
-def _paired_rows(source: str, against: str, runs: dict | None = None) -> Callable[[Path], tuple[Row, ...]]:
+def _paired_rows(source: str, against: str, runs: dict[str, str] | None = None) -> Callable[[Path], tuple[Row, ...]]:
     """The rows of a ``bench paired`` result file (``docs/results/<source>.json``), one per compared snapshot
-    (``<run>_<step>``, the run described in ``runs``, default :data:`_FT_RUNS`), in the file's order."""
-    runs = _FT_RUNS if runs is None else runs
+    (``<run>_<step>``, the run described in ``runs``, name -> description; default what :data:`_FT_RUNS`'s runs
+    change), in the file's order."""
+    runs = {run: what for run, (what, _) in _FT_RUNS.items()} if runs is None else runs
 
     def rows(root: Path) -> tuple[Row, ...]:
         names = json.loads((root / "docs" / "results" / f"{source}.json").read_text())["summary"]
-        return tuple(Row(f"{runs[n.split('_')[0]][0]}, step +{n.rsplit('_', 1)[1]}, minus {against}", source, n)
+        return tuple(Row(f"{runs[n.split('_')[0]]}, step +{n.rsplit('_', 1)[1]}, minus {against}", source, n)
                      for n in names)
     return rows
 
 
-#: the localisation fine-tunes of the ``lite`` SobelNet (0.6.7): what each run's teacher is, and the option
-_LOC_RUNS = {"locA": ("teacher: 0.5.0's `fast` SobelNet", "`teacher_weights=kornia_sobelnet/weights/sobelnet_fast.pth`"),
-             "locB": ("teacher: the start itself", "`teacher_weights=` the start's file")}
+#: the localisation fine-tunes of the ``lite`` SobelNet (0.6.7): name -> its distillation teacher
+_LOC_RUNS = {"locA": "teacher: 0.5.0's `fast` SobelNet", "locB": "teacher: the start itself"}
 
 
 def _lite_localisation_rows(root: Path) -> tuple[Row, ...]:
     """0.6.6's ``lite`` SobelNet at the default's settings (``val_homography_066``), then the snapshots of the
     two localisation fine-tunes (``docs/results/val_lite_loc<A|B>_<step>.json``), the shipped DesNet in every row."""
-    shipped = _shipped(root).get("sobelnet_lite_loc_runs", {}).get("shipped")
-
-    def label(run: str, what: str, st: int) -> str:
-        text = f"+ localisation term, {what}, step +{st}"
-        return f"**{text} (shipped)**" if shipped == f"{run}_{st}" else text
-
-    return ((Row("`sobelnet_lite.pth` of 0.6.0-0.6.6 (step 900 of its run), the start of both runs",
-                 "val_homography_066", "sobelnet"),)
-            + tuple(Row(label(run, what, st), f"val_lite_{run}_{st}", "sobelnet")
-                    for run, (what, _) in _LOC_RUNS.items() for st in _steps(root, f"val_lite_{run}_")))
+    start = Row("`sobelnet_lite.pth` of 0.6.0-0.6.6 (step 900 of its run), the start of both runs",
+                "val_homography_066", "sobelnet")
+    return _run_snapshot_rows(root, start, "sobelnet_lite_loc_runs",
+                              {run: f"+ localisation term, {what}" for run, what in _LOC_RUNS.items()})
 
 
 def _paired_cols(*metrics: tuple[str, str]) -> tuple[Col, ...]:
@@ -560,6 +562,8 @@ _PAIRED_NOTE = ("Each snapshot's validation result minus the start's, pair by pa
                 "settings), and the 2.5-97.5 % range of the mean difference over 2000 resamplings of the pairs "
                 "(`bench paired`)")
 _PAIRED_COLS = _paired_cols(("MMA@1", "mma1"), ("MMA@3", "mma3"), ("H@3", "h3"), ("mean of the three", "mean3"))
+_MULTIVIEW_PAIRED_COLS = _paired_cols(("AUC@5", "auc5"), ("AUC@10", "auc10"), ("AUC@20", "auc20"),
+                                      ("%F-recall", "f_recall"))
 
 
 def _rotation_snapshots(root: Path) -> tuple[Row, ...]:
@@ -740,13 +744,12 @@ TABLES: dict[str, Table] = {
                                     "rule written before the runs (docs/training.md)."),
     "lite_localisation_paired": Table(_paired_rows("paired_lite_loc", "the start", _LOC_RUNS), _PAIRED_COLS,
                                       precision_col=False, note=f"{_PAIRED_NOTE}."),
-    "multiview_paired": Table(_paired_rows("paired_multiview", "0.6.5's DesNet"), _paired_cols(
-        ("AUC@5", "auc5"), ("AUC@10", "auc10"), ("AUC@20", "auc20"), ("%F-recall", "f_recall")), precision_col=False,
+    "multiview_paired": Table(_paired_rows("paired_multiview", "0.6.5's DesNet"), _MULTIVIEW_PAIRED_COLS,
+                              precision_col=False,
         note="0.6.6's default (its DesNet, 0.6.0-0.6.6's SobelNet) minus the same run with the `desnet_lite.pth` of "
              "0.6.1-0.6.5, the pose AUCs recomputed on each of 2000 resamplings of the 44 pairs (`bench paired`)."),
     "multiview_paired_sobelnet": Table(_paired_rows("paired_multiview_sobelnet", "0.6.6's SobelNet", _LOC_RUNS),
-                                       _paired_cols(("AUC@5", "auc5"), ("AUC@10", "auc10"), ("AUC@20", "auc20"),
-                                                    ("%F-recall", "f_recall")), precision_col=False,
+                                       _MULTIVIEW_PAIRED_COLS, precision_col=False,
                                        note="The default's multi-view result (the table above) minus 0.6.6's "
                                             "default (the same DesNet), as above."),
     "scale_mnn_validation": _scale_mnn_table("val_homography{peers}", "val_scale_mnn{peers}"),
