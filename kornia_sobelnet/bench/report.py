@@ -507,7 +507,15 @@ def _run_snapshot_rows(root: Path, start: Row, shipped_key: str, runs: dict[str,
         return f"**{text} (shipped)**" if shipped == f"{run}_{st}" else text
 
     return (start,) + tuple(Row(label(run, st), f"val_lite_{run}_{st}", "sobelnet")
-                            for run in runs for st in _steps(root, f"val_lite_{run}_"))
+                            for run in runs for st in _steps(root, f"val_lite_{run}_")) + _SNAPSHOT_BASELINES
+
+
+_BASELINES_NOTE = ("The last three rows, the same protocol: the untrained networks, the `paper` configuration and "
+                   "RootSIFT.")
+#: the baselines under a snapshot table: the untrained network, the paper's networks and recipe, RootSIFT (validation)
+_SNAPSHOT_BASELINES = (Row("untrained (both networks random, seed 0)", "val_homography_066", "sobelnet-random"),
+                       Row("`paper` configuration", "val_homography_peers", "sobelnet-paper", peer=True),
+                       Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True))
 
 
 def _lite_finetune_rows(root: Path) -> tuple[Row, ...]:
@@ -699,8 +707,8 @@ TABLES: dict[str, Table] = {
                           "SobelNet GMACs at 640x480: `fast` 0.108, `lite` 0.138, one level 0.088. Chosen: the "
                           "highest mean of MMA@1, MMA@3 and H@3."),
     "lite_finetune": Table(_lite_finetune_rows, _SNAPSHOT_COLS,
-                           note=f"{_AT_DEFAULT_0_6_6}, the shipped `lite` SobelNet in every row. Chosen: the highest "
-                                "mean of MMA@1, MMA@3 and H@3."),
+                           note=f"{_AT_DEFAULT_0_6_6}, the shipped `lite` SobelNet of 0.6.0-0.6.6 in every snapshot "
+                                f"row. {_BASELINES_NOTE} Chosen: the highest mean of MMA@1, MMA@3 and H@3."),
     "lite_finetune_paired": Table(_paired_rows("paired_lite_ft", "the start"), _PAIRED_COLS, precision_col=False,
                                   note=f"{_PAIRED_NOTE}: a range that excludes 0 is a difference the validation set "
                                        "can see."),
@@ -740,8 +748,9 @@ TABLES: dict[str, Table] = {
              "the default's scales and score_ratio 0.01, then the default; the source lines name each file's "
              "threshold and scales."),
     "lite_localisation": Table(_lite_localisation_rows, _SNAPSHOT_COLS,
-                               note=f"{_AT_DEFAULT_0_6_6}, the 0.6.6 `desnet_lite.pth` in every row. Chosen by the "
-                                    "rule written before the runs (docs/training.md)."),
+                               note=f"{_AT_DEFAULT_0_6_6}, the 0.6.6 `desnet_lite.pth` in every snapshot row. "
+                                    f"{_BASELINES_NOTE} Chosen by the rule written before the runs "
+                                    "(docs/training.md)."),
     "lite_localisation_paired": Table(_paired_rows("paired_lite_loc", "the start", _LOC_RUNS), _PAIRED_COLS,
                                       precision_col=False, note=f"{_PAIRED_NOTE}."),
     "multiview_paired": Table(_paired_rows("paired_multiview", "0.6.5's DesNet"), _MULTIVIEW_PAIRED_COLS,
