@@ -17,7 +17,7 @@ import torch
 
 from .errors import require_extra
 from .factory import build_feature, image_scales_arg, sample_pair, upright_arg
-from .feature import CONFIGS, DEFAULT_CONFIG
+from .feature import CONFIGS, DEFAULT_CONFIG, default_image_scales
 
 __all__ = ["main", "BAD_INPUT", "check_output_file"]
 
@@ -42,8 +42,9 @@ def _add_common(p: argparse.ArgumentParser) -> None:
                         "orientations in the outputs); default: true")
     p.add_argument("--image-scales", type=image_scales_arg, default=None, metavar="S[,S...]",
                    help="detect and describe on the image resized by each scale, e.g. 1,0.7071 (wide baselines, "
-                        "slower: docs/results.md); default: the config's (0.75,0.5 for lite, the default; 1, the image as it is, "
-                        "for fast, paper and --upright false)")
+                        "slower: docs/results.md); default: the config's ("
+                        + ",".join(f"{s:g}" for s in default_image_scales()) + " for lite, the default; 1, the image "
+                        "as it is, for fast, paper and --upright false)")
 
 
 #: where ``demo`` and ``plot-log`` write by default (ignored by git)

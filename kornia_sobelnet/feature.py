@@ -18,8 +18,8 @@ from torch import nn
 from .desnet import DesNet, desnet_configs
 from .detector import (Keypoints, SobelNetDetector, check_detector_conf, check_image_scales, check_upright,
                        detector_default_conf, image_levels)
-from .ops import (ArrayLike, check_dtype, check_image, frame_points, image_to_level_xy, sample_descriptor_rows,
-                  sample_descriptors, to_gray_tensor)
+from .ops import (ArrayLike, check_dtype, check_image, frame_points, gray_size, image_to_level_xy,
+                  sample_descriptor_rows, sample_descriptors, to_gray_tensor)
 from .perf import ThreadPolicy, warm_malloc
 from .sobelnet import SobelNet, sobelnet_configs
 from .weights import config_weights_name, packaged_weights
@@ -49,7 +49,7 @@ __all__ = ["DesNetDescriptor", "describe_levels", "describe_in_frames", "SobelNe
 #: ``image_scales`` and ``score_ratio`` are the default feature's (``lite``, upright: :func:`default_image_scales`,
 #: :func:`default_score_ratio`); the detector alone (:data:`~kornia_sobelnet.detector.detector_default_conf`) keeps
 #: ``(1.0,)`` and 0.01.
-default_conf: dict[str, Any] = {**detector_default_conf, "image_scales": (0.75, 0.5), "score_ratio": 0.005,
+default_conf: dict[str, Any] = {**detector_default_conf, "image_scales": (0.84, 0.5), "score_ratio": 0.005,
                                 "desnet_precision": "fp32", "realtime": False, "warm_malloc": False, "threads": None}
 
 #: Named SobelNet + DesNet architectures: the names both ``sobelnet_configs`` and ``desnet_configs`` define.
@@ -59,9 +59,10 @@ DEFAULT_CONFIG: str = "lite"
 
 
 #: ``image_scales`` of an upright :class:`SobelNetDesNet` when none is given, per config. ``lite`` (the default)
-#: detects and describes on the image resized by 0.75 and by 0.5: the set chosen on validation within the speed
-#: budget (docs/results.md, "The default's image scales"; better than one scale at every validation image size,
-#: sharp or enlarged). ``fast`` and ``paper`` keep the image at its own size (``paper``: the paper's recipe).
+#: detects and describes on the image resized by 0.84 and by 0.5 (since 0.6.8; 0.75 and 0.5 in 0.6.4-0.6.7): the
+#: set chosen on validation within the speed budget (docs/results.md, "The default's image scales"; two scales
+#: were better than one at every validation image size, sharp or enlarged). ``fast`` and ``paper`` keep the image
+#: at its own size (``paper``: the paper's recipe).
 #: ``(1.0, 0.7071)`` adds a coarser scale to the full resolution for wide baselines, at a higher cost.
 CONFIG_IMAGE_SCALES: dict[str, tuple[float, ...]] = {"lite": default_conf["image_scales"], "fast": (1.0,),
                                                      "paper": (1.0,)}
@@ -352,7 +353,7 @@ class SobelNetDesNet(LocalFeature):
             warm-up below, for latency on a busy machine (docs/results.md, speed); off by default, since both are
             process-wide. ``image_scales``: detect and describe on the image resized by each
             scale (keypoints of all scales share the ``num_features`` slots; each LAF's scale is
-            ``laf_scale / s``); default :func:`default_image_scales` of ``config`` and ``upright``: ``(0.75, 0.5)``
+            ``laf_scale / s``); default :func:`default_image_scales` of ``config`` and ``upright``: ``(0.84, 0.5)``
             for the upright ``lite`` default, ``(1.0,)`` (one scale, the image as it is) for the others.
 
     Returns:
@@ -475,19 +476,24 @@ class SobelNetDesNet(LocalFeature):
         check_dtype(img, self.desnet)
         return img
 
-    def _threads(self, img: torch.Tensor):
-        """The thread policy's block for a CPU call on ``img`` (a no-op on GPUs or with ``threads=None``)."""
-        if self._thread_policy is None or img.device.type != "cpu":
+    def _threads(self, device: torch.device, pixels: int | None):
+        """The thread policy's block for a CPU call on ``pixels`` pixels (a no-op on GPUs, with ``threads=None``, or
+        for an input whose size is unknown: its checks raise before any work). The block holds the whole call, the
+        conversion and the pixel checks too: under load, every parallel region at torch's thread count can wait a
+        scheduler slice for a parked thread, and 0.6.7 ran those before the policy."""
+        if self._thread_policy is None or pixels is None or torch.device(device).type != "cpu":
             return contextlib.nullcontext()
-        return self._thread_policy(img.shape[0] * img.shape[-2] * img.shape[-1])
+        return self._thread_policy(pixels)
 
     def forward(self, img: torch.Tensor, mask: torch.Tensor | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:  # type: ignore[override]
         """``(lafs (B, N, 2, 3), responses (B, N), descs (B, N, D))`` of ``img``, as kornia's
         :class:`~kornia.feature.LocalFeature` gives them (detector, then the descriptor on the LAFs), in one pass:
         the levels of a multi-scale feature are made once for both networks and the image is checked once."""
-        img = self._checked_gray(img, mask)  # checks first: the thread policy reads the shape
-        with self._threads(img):
+        known = isinstance(img, torch.Tensor) and img.dim() == 4  # else _checked_gray names the problem
+        with self._threads(img.device if known else "cpu", img.shape[0] * img.shape[-2] * img.shape[-1] if known
+                           else None):
+            img = self._checked_gray(img, mask)
             if self.scaling_coef != 1.0:  # the descriptor sees LAFs scaled by scaling_coef: kornia's two calls
                 return super().forward(img, mask)
             kp, descs, ori, level = self._detect_describe(img, mask)
@@ -549,8 +555,9 @@ class SobelNetDesNet(LocalFeature):
             True
         """
         p = next(self.parameters())
-        img = to_gray_tensor(image, channel_order).to(device=p.device, dtype=p.dtype)
-        img = self._checked_gray(img)  # the one check of the pixels (to_gray_tensor checked the layout)
-        with self._threads(img):
+        hw = gray_size(image)  # the size before the conversion: the thread policy holds the whole call
+        with self._threads(p.device, None if hw is None else hw[0] * hw[1]):
+            img = to_gray_tensor(image, channel_order).to(device=p.device, dtype=p.dtype)
+            img = self._checked_gray(img)  # the one check of the pixels (to_gray_tensor checked the layout)
             kp, descs, ori, level = self._detect_describe(img)
             return single_image_features(kp, descs, img, ori, self.detector.laf_scales(kp, level))

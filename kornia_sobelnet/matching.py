@@ -27,8 +27,8 @@ def match_descriptors(desc0: torch.Tensor, desc1: torch.Tensor, mode: str = "mnn
 
 
 #: Octaves (log2 of the ratio of two keypoints' scales) a match may be off the pair's dominant ratio in
-#: :func:`scale_consistent_pairs`: half the default's level step (log2(0.75 / 0.5) = 0.58), so for
-#: ``image_scales=(0.75, 0.5)`` exactly one level offset is kept.
+#: :func:`scale_consistent_pairs`: about half the default's level step (log2(0.75 / 0.5) = 0.58 when it was set in
+#: 0.6.4, log2(0.84 / 0.5) = 0.75 since 0.6.8), so for both sets exactly one level offset is kept.
 SCALE_TOLERANCE: float = 0.3
 
 

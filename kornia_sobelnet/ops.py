@@ -19,6 +19,7 @@ __all__ = [
     "image_pyramid",
     "check_image",
     "check_dtype",
+    "gray_size",
     "to_gray_tensor",
     "sample_descriptors",
     "sample_descriptor_rows",
@@ -412,6 +413,26 @@ ArrayLike = Union[np.ndarray, torch.Tensor]
 
 #: ITU-R BT.601 luma weights (R, G, B), as kornia.color.rgb_to_grayscale and OpenCV
 _GRAY_WEIGHTS = torch.tensor([0.299, 0.587, 0.114])
+
+
+def gray_size(image: object) -> tuple[int, int] | None:
+    """The ``(H, W)`` of :func:`to_gray_tensor`'s output for ``image``, read from its shape alone (no pass over the
+    pixels), so a caller can size work before converting; None where the shape alone says it is not an image
+    (:func:`to_gray_tensor` then names the problem).
+
+    Example:
+        >>> import numpy as np
+        >>> gray_size(np.zeros((48, 64, 3), np.uint8)), gray_size(torch.zeros(3, 48, 64)), gray_size("x")
+        ((48, 64), (48, 64), None)
+    """
+    shape = getattr(image, "shape", None)
+    if not isinstance(image, (np.ndarray, torch.Tensor)) or shape is None:
+        return None
+    if isinstance(image, np.ndarray) and len(shape) == 3 and shape[-1] in (1, 3, 4):  # HxWxC numpy layout
+        return int(shape[0]), int(shape[1])
+    if len(shape) in (2, 3) or (len(shape) == 4 and shape[0] == 1):
+        return int(shape[-2]), int(shape[-1])
+    return None
 
 
 def to_gray_tensor(image: ArrayLike, channel_order: str = "rgb") -> torch.Tensor:

@@ -393,14 +393,14 @@ def test_make_val_at_the_photos_own_size(tmp_path, capsys):
 
 def test_result_files_record_each_methods_image_scales():
     """run_meta names the image_scales each of our methods ran at: a fixed set, --image-scales, else its config's
-    default (the rotation variant's one scale; `paper` one scale; the default (0.75, 0.5))."""
+    default (the rotation variant's one scale; `paper` one scale; the default (0.84, 0.5))."""
     from types import SimpleNamespace
 
     from kornia_sobelnet.bench.cli import run_meta
 
     meta = run_meta(SimpleNamespace(score_ratio=None, image_scales=None, upright=True),
                     ["sobelnet", "sobelnet-one-scale", "sobelnet-ms", "sobelnet-rot", "sobelnet-paper", "sift"])
-    assert meta["image_scales"] == {"sobelnet": "0.75,0.5", "sobelnet-one-scale": "1", "sobelnet-ms": "1,0.7071",
+    assert meta["image_scales"] == {"sobelnet": "0.84,0.5", "sobelnet-one-scale": "1", "sobelnet-ms": "1,0.7071",
                                     "sobelnet-rot": "1", "sobelnet-paper": "1"}
     given = run_meta(SimpleNamespace(score_ratio=None, image_scales=(0.8, 0.6), upright=True), ["sobelnet"])
     assert given["image_scales"] == {"sobelnet": "0.8,0.6"}
@@ -449,7 +449,7 @@ def test_bench_multiscale_methods_and_image_scales_option(tmp_path, capsys):
 
     assert build_extractor("sobelnet-ms", 50, image_scales=(0.5,)).feature.conf["image_scales"] == (1.0, 0.7071)
     assert build_extractor("sobelnet", 50, image_scales=(1.0, 0.5)).feature.conf["image_scales"] == (1.0, 0.5)
-    assert build_extractor("sobelnet", 50).feature.conf["image_scales"] == (0.75, 0.5)  # the package default
+    assert build_extractor("sobelnet", 50).feature.conf["image_scales"] == (0.84, 0.5)  # the package default
     assert build_extractor("sobelnet-one-scale", 50, image_scales=(0.5,)).feature.conf["image_scales"] == (1.0,)
     assert main(["bench", "speed", "--methods", "sobelnet,sobelnet-ms", "--sizes", "160x120", "--warmup", "1",
                  "--repeats", "1", "--out", str(tmp_path)]) == 0

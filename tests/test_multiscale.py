@@ -217,11 +217,11 @@ def test_pad_once_follows_the_detectors_border(border):
 
 
 def test_the_default_is_two_scales_and_the_rotation_variant_one():
-    """The upright default detects and describes at (0.75, 0.5) of the image (chosen on validation); the rotation
+    """The upright default detects and describes at (0.84, 0.5) of the image (chosen on validation); the rotation
     variant keeps one scale unless asked; an explicit ``image_scales`` wins over both."""
     from kornia_sobelnet.feature import ROTATION_IMAGE_SCALES, default_image_scales
 
-    assert default_image_scales() == (0.75, 0.5) == SobelNetDesNet(pretrained=False).conf["image_scales"]
+    assert default_image_scales() == (0.84, 0.5) == SobelNetDesNet(pretrained=False).conf["image_scales"]
     assert SobelNetDesNet(pretrained=False).detector.multiscale
     rot = SobelNetDesNet(pretrained=False, upright=False)
     assert rot.conf["image_scales"] == ROTATION_IMAGE_SCALES == (1.0,) and not rot.detector.multiscale

@@ -9,7 +9,7 @@ from kornia.geometry.subpix import nms2d
 from kornia.geometry.transform import pyrdown
 
 from kornia_sobelnet.ops import (check_image, image_pyramid, sample_descriptors, sobel_magnitude, strict_local_maxima,
-                                 to_gray_tensor)
+                                 gray_size, to_gray_tensor)
 
 
 class TestSobelMagnitude:
@@ -102,6 +102,20 @@ class TestToGray:
         torch.testing.assert_close(to_gray_tensor(rgb.numpy().astype(np.float32) / 255), ref, atol=1e-6, rtol=0)
         gray = to_gray_tensor(rgb[..., 0].numpy())
         torch.testing.assert_close(gray, rgb[None, None, :, :, 0].float() / 255)
+
+    def test_gray_size_is_the_conversions_size(self):
+        """gray_size reads from the shape alone the (H, W) that to_gray_tensor gives, for every layout it takes."""
+        rgb = (np.random.default_rng(0).random((40, 50, 3)) * 255).astype(np.uint8)
+        t = torch.from_numpy(rgb)
+        layouts = [rgb, rgb[..., :1], np.dstack([rgb, rgb[..., :1]]), rgb[..., 0], rgb.astype(np.float32) / 255,
+                   rgb[..., 0] > 127, t[..., 0], t.permute(2, 0, 1), t.permute(2, 0, 1)[None], t[None, None, ..., 0],
+                   t.permute(2, 0, 1)[:1].float() / 255]
+        for x in layouts:
+            assert gray_size(x) == tuple(to_gray_tensor(x).shape[-2:]) == (40, 50), getattr(x, "shape", x)
+        for bad in ("image.png", np.zeros((2, 3, 4, 5)), torch.zeros(2, 1, 4, 5), torch.zeros(5)):
+            assert gray_size(bad) is None
+            with pytest.raises((TypeError, ValueError)):
+                to_gray_tensor(bad)
 
     @pytest.mark.parametrize(
         "x, err, msg",

@@ -1,5 +1,6 @@
 """The CPU thread policy (real time on a busy machine) and the busy-load helper of the speed benchmark."""
 
+import numpy as np
 import pytest
 import torch
 
@@ -102,6 +103,36 @@ def test_feature_uses_the_policy_only_when_asked():
     assert off._thread_policy is None and off.extract(torch.rand(64, 64))["keypoints"].shape[1] == 2
     with pytest.raises(ValueError, match="realtime must be True or False"):
         SobelNetDesNet(pretrained=False, realtime="yes")
+
+
+def test_the_policy_holds_the_conversion_and_checks_too(monkeypatch):
+    """Under load each parallel region at torch's thread count can wait for a parked thread, so ``extract`` and
+    ``forward`` run the image's conversion and pixel checks at the policy's count too, not only the networks."""
+    from kornia_sobelnet import feature as feature_module
+
+    class OneThread(ThreadPolicy):
+        def choose(self, n, pixels=0):
+            return 1
+
+    seen = []
+    real_gray, real_check = feature_module.to_gray_tensor, feature_module.SobelNetDesNet._checked_gray
+    monkeypatch.setattr(feature_module, "to_gray_tensor",
+                        lambda *a, **k: seen.append(("gray", torch.get_num_threads())) or real_gray(*a, **k))
+    monkeypatch.setattr(feature_module.SobelNetDesNet, "_checked_gray",
+                        lambda self, *a, **k: seen.append(("check", torch.get_num_threads())) or real_check(self, *a, **k))
+    feat = SobelNetDesNet(pretrained=False, num_features=20, realtime=True, warm_malloc=False).eval()
+    feat._thread_policy = OneThread()
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        feat.extract(np.zeros((64, 64, 3), np.uint8))
+        feat(torch.rand(1, 1, 64, 64))
+        assert torch.get_num_threads() == 2  # the caller's count is back after each call
+    finally:
+        torch.set_num_threads(before)
+    assert seen == [("gray", 1), ("check", 1), ("check", 1)]
+    with pytest.raises(TypeError, match="numpy array or a torch.Tensor"):  # no size known: the check still names it
+        feat.extract("image.png")
 
 
 _FRESH_PROCESS = r"""

@@ -168,10 +168,42 @@ def test_lite_score_ratio_is_what_its_rule_picks():
 
     from kornia_sobelnet.feature import CONFIG_SCORE_RATIO
 
-    runs = {r: json.loads((RESULTS / f"val_sr067_{r}.json").read_text())["summary"]["sobelnet"]["all"]
-            for r in ("0.001", "0.005", "0.01", "0.02")}
+    names = {"0.001": "val_sr068_0.001", "0.005": "val_scales068_0.84_0.5", "0.01": "val_sr068_0.01",
+             "0.02": "val_sr068_0.02"}  # the re-check of 0.6.8 at the default's image scales (0.84, 0.5)
+    runs = {r: json.loads((RESULTS / f"{name}.json").read_text())["summary"]["sobelnet"]["all"]
+            for r, name in names.items()}
+    for name in names.values():
+        assert json.loads((RESULTS / f"{name}.json").read_text())["meta"]["image_scales"]["sobelnet"] == "0.84,0.5"
     floor = 0.75 * runs["0.001"]["kpts"]
     passing = {r: (s["mma1"] + s["mma3"] + s["h3"]) / 3 for r, s in runs.items() if s["kpts"] >= floor}
     assert float(max(passing, key=passing.get)) == CONFIG_SCORE_RATIO["lite"]
     shipped = json.loads((RESULTS / "val_homography.json").read_text())["meta"]["score_ratio"]
     assert shipped["sobelnet"] == CONFIG_SCORE_RATIO["lite"]  # the default's result files ran at it
+
+
+def test_default_image_scales_are_what_their_rule_picks():
+    """The default's image scales are the rule's pick from the committed re-check of 0.6.8 (docs/results.md, "The
+    default's image scales"): the highest mean of MMA@1, MMA@3 and H@3 among the sets whose p50 and p90 are at most
+    0.5x SIFT's at 640x480 and 1280x960 in both speed runs."""
+    import json
+
+    from kornia_sobelnet.bench.report import _SCALE_SETS_068, _lookup
+    from kornia_sobelnet.feature import default_image_scales
+
+    def load(name):
+        return json.loads((RESULTS / f"{name}.json").read_text())
+
+    held, means = {}, {}
+    for _, source, method, tag in _SCALE_SETS_068:
+        scales = tuple(float(s) for s in tag.split("_"))
+        s = load(source)["summary"][method]["all"]
+        means[scales] = (s["mma1"] + s["mma3"] + s["h3"]) / 3
+        ratios = [_lookup(load(f"speed_scales068_{tag}_{run}"), "sobelnet", "all", f"{size}:extract:{k}")
+                  for run in ("a", "b") for size in ("640x480", "1280x960") for k in ("ratio_to_sift", "p90_ratio_to_sift")]
+        assert None not in ratios, tag
+        for run in ("a", "b"):  # each speed run timed the set it is named after
+            assert load(f"speed_scales068_{tag}_{run}")["meta"]["image_scales"]["sobelnet"] == tag.replace("_", ",")
+        held[scales] = max(ratios) <= 0.5
+    assert len(means) == 12 and any(held.values()) and not all(held.values())  # the rule had something to choose
+    passing = {s: m for s, m in means.items() if held[s]}
+    assert max(passing, key=passing.get) == default_image_scales()

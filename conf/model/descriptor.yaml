@@ -24,7 +24,8 @@ teacher: null                 # optional distillation (not in the paper): aliked
 circle_weight: 1.0            # total = circle_weight * circle loss + distill_weight * similarity distillation
 distill_weight: 1.0           # (used only with a teacher)
 distill_temperature: 0.1
-cross_level: null             # null (paper) | ratio of the feature's two image scales (0.6667 = 0.5 / 0.75, the default's):
+cross_level: null             # null (paper) | ratio of the feature's two image scales (0.6667 = 0.5 / 0.75, the default of 0.6.4-0.6.7,
+                              # the shipped DesNet's run; 0.5952 = 0.5 / 0.84 for the default since 0.6.8):
                               # the circle loss on both views at both levels, the other level's points as negatives
 loss:
   m: 0.1                      # circle loss margin (paper)

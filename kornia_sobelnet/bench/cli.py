@@ -13,7 +13,7 @@ import torch
 from .. import __version__
 from ..errors import require_extra
 from ..factory import image_scales_arg, upright_arg
-from ..feature import CONFIG_SCORE_RATIO
+from ..feature import CONFIG_SCORE_RATIO, default_image_scales
 from .extractors import DEFAULT_METHODS, METHODS, PeerUnavailable, build_extractor, method_image_scales
 
 __all__ = ["add_bench_parser", "markdown_table"]
@@ -457,7 +457,8 @@ def add_bench_parser(sub) -> None:
         p.add_argument("--weights", default=None, help="SobelNet/DesNet weights folder (default: packaged)")
         p.add_argument("--image-scales", type=image_scales_arg, default=None, metavar="S[,S...]",
                        help="our methods detect and describe on the image resized by each scale (default: each "
-                            "config's own, 0.75,0.5 for the default; sobelnet-ms, sobelnet-ms-budget and "
+                            "config's own, " + ",".join(f"{s:g}" for s in default_image_scales())
+                            + " for the default; sobelnet-ms, sobelnet-ms-budget and "
                             "sobelnet-one-scale keep their own)")
         p.add_argument("--upright", type=upright_arg, default=True, metavar="true|false",
                        help="false: our methods (sobelnet*) as their rotation variant (default: true; the "

@@ -19,6 +19,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..feature import default_image_scales
+
 __all__ = ["TABLES", "import_result", "inline_value", "render", "update_files", "REPORT_FILES"]
 
 #: the Markdown files (relative to the repository root) whose report blocks are generated
@@ -203,7 +205,7 @@ def _blocks(text: str) -> list[tuple[str, int, int]]:
 
 
 _INLINE = re.compile(r"<!-- n:(.+?) -->(.*?)<!-- /n -->")
-_INLINE_AGGREGATES = ("min", "max", "range")
+_INLINE_AGGREGATES = ("min", "max", "mean", "range")
 
 
 def _inline_terms(term: str, ctx: _Ctx) -> list[float]:
@@ -240,11 +242,11 @@ def _inline_term(term: str, ctx: _Ctx) -> float:
 
 def inline_value(spec: str, ctx: _Ctx) -> str:
     """The text of an inline value ``<!-- n:SPEC -->...<!-- /n -->``. ``SPEC`` is ``TERM``, ``TERM - TERM``,
-    ``TERM / TERM``, or ``min|max|range TERM TERM ...`` (``range``: ``lo-hi``), then optionally ``|FORMAT`` (a format
+    ``TERM / TERM``, or ``min|max|mean|range TERM TERM ...`` (``range``: ``lo-hi``), then optionally ``|FORMAT`` (a format
     spec; default ``.1f``, a ratio's ``.2f``); each ``TERM`` is ``SOURCE:METHOD:SPLIT:KEY`` of
     ``docs/results/SOURCE.json`` (a speed file's ``SPLIT`` is ignored and its ``KEY`` is ``SIZE:PART:FIELD``; a paired
-    difference gives its mean, ``KEY.lo`` / ``KEY.hi`` its range); with ``min``, ``max`` and ``range`` a field may list
-    several, ``[a,b,c]``.
+    difference gives its mean, ``KEY.lo`` / ``KEY.hi`` its range); with ``min``, ``max``, ``mean`` and ``range`` a
+    field may list several, ``[a,b,c]``.
 
     Example:
         >>> from pathlib import Path
@@ -255,6 +257,8 @@ def inline_value(spec: str, ctx: _Ctx) -> str:
         ('0.94', '85')
         >>> inline_value("range val:[b,a]:all:mma3", ctx), inline_value("max val:a:all:mma3 val:b:all:mma3", ctx)
         ('84.5-90.1', '90.1')
+        >>> inline_value("mean val:[a,b]:all:mma3|.2f", ctx)
+        '87.31'
         >>> ctx.cache["p"] = {"summary": {"r": {"all": {"mma1": {"mean": 1.02, "lo": 0.7, "hi": 1.37}}}}}
         >>> inline_value("p:r:all:mma1|+.1f", ctx), inline_value("p:r:all:mma1.lo", ctx)
         ('+1.0', '0.7')
@@ -278,7 +282,8 @@ def inline_value(spec: str, ctx: _Ctx) -> str:
     try:
         if agg == "range":
             return f"{format(min(values), fmt)}-{format(max(values), fmt)}"
-        return format({"min": min, "max": max}.get(agg, lambda v: v[0])(values), fmt)
+        pick = {"min": min, "max": max, "mean": lambda v: sum(v) / len(v)}.get(agg, lambda v: v[0])
+        return format(pick(values), fmt)
     except ValueError as e:
         raise ValueError(f"inline value {spec!r}: bad format {fmt!r} ({e})") from None
 
@@ -355,10 +360,13 @@ def _rows(source: str, pairs: tuple[tuple[str, str], ...], fast: bool = False, b
 
 
 _BUDGET_LABEL = "`lite`, `image_scales=(0.7071, 0.5)`"
+#: the default's image scales as the labels print them, "(0.84, 0.5)": read from the package, never typed
+_DEFAULT_SCALES = str(default_image_scales())
+_DEFAULT_LABEL = f"**default** (`lite`, `image_scales={_DEFAULT_SCALES}`)"
 _ONE_SCALE_LABEL = "`lite`, `image_scales=(1.0,)` (one scale: the default to 0.6.3)"
 _COARSER_LABEL = "`lite`, `image_scales=(1.0, 0.7071)` (full resolution + a coarser scale)"
 _OURS_AND_PEERS = (
-    ("**default** (`lite`, `image_scales=(0.75, 0.5)`)", "sobelnet"),
+    (_DEFAULT_LABEL, "sobelnet"),
     ("default, DesNet in bf16", "sobelnet-lite-bf16"),
     (_ONE_SCALE_LABEL, "sobelnet-one-scale"),
     ("`paper` configuration", "sobelnet-paper"),
@@ -421,12 +429,46 @@ _SPEED_ROWS = (("**default** (`lite`, thread policy)", "sobelnet"), ("`fast` con
 #: runs, ``speed_scales_<tag>_<a|b>``, where the method is ``sobelnet`` with ``--image-scales``).
 _SCALE_SETS = (("`(1.0,)` (the default to 0.6.3)", "val_homography_065", "sobelnet-one-scale", "1"),
                ("`(0.7071, 0.5)` (`sobelnet-ms-budget`)", "val_lite_msb", "sobelnet-ms-budget", "0.7071_0.5"),
-               ("**`(0.75, 0.5)` (default)**", "val_scales_0.75_0.5", "sobelnet", "0.75_0.5"),
+               ("**`(0.75, 0.5)` (chosen in 0.6.4)**", "val_scales_0.75_0.5", "sobelnet", "0.75_0.5"),
                *((f"`({a}, {b})`", f"val_scales_{a}_{b}", "sobelnet", f"{a}_{b}")
                  for a, b in (("0.8", "0.5"), ("0.84", "0.5"), ("0.8", "0.6"), ("0.84", "0.6"))),
                ("`(1.0, 0.5)`", "val_lite_ms05", "sobelnet", "1_0.5"),
                ("`(0.6, 0.4)`", "val_scales_0.6_0.4", "sobelnet", "0.6_0.4"),
                ("`(0.75, 0.5, 0.35)`", "val_scales_0.75_0.5_0.35", "sobelnet", "0.75_0.5_0.35"))
+#: 0.6.8's re-check of the candidate sets with 0.6.7's networks at lite's score_ratio 0.005 (the ``scale_sets_068``
+#: table; rule: docs/results/shipped.json ``image_scales_068.rule``): (label, validation source and method, tag of its
+#: two speed runs ``speed_scales068_<tag>_<a|b>``). The three sets 0.6.7 ran as methods of its default run
+#: (val_homography_067) keep that run.
+_SCALE_SETS_068 = (("`(1.0,)` (the default to 0.6.3)", "val_homography_067", "sobelnet-one-scale", "1"),
+                   *((f"`({a}, {b})`", f"val_scales068_{a}_{b}", "sobelnet", f"{a}_{b}")
+                     for a, b in (("0.7071", "0.5"),)),
+                   ("`(0.75, 0.5)` (the default of 0.6.4-0.6.7)", "val_homography_067", "sobelnet", "0.75_0.5"),
+                   ("`(0.8, 0.5)`", "val_scales068_0.8_0.5", "sobelnet", "0.8_0.5"),
+                   ("**`(0.84, 0.5)` (the default since 0.6.8)**", "val_scales068_0.84_0.5", "sobelnet", "0.84_0.5"),
+                   *((f"`({a}, {b})`", f"val_scales068_{a}_{b}", "sobelnet", f"{a}_{b}")
+                     for a, b in (("0.8", "0.6"), ("0.84", "0.6"), ("0.9", "0.6"))),
+                   ("`(1.0, 0.5)`", "val_scales068_1_0.5", "sobelnet", "1_0.5"),
+                   ("`(0.6, 0.4)`", "val_scales068_0.6_0.4", "sobelnet", "0.6_0.4"),
+                   ("`(0.75, 0.5, 0.35)`", "val_scales068_0.75_0.5_0.35", "sobelnet", "0.75_0.5_0.35"),
+                   ("`(1.0, 0.7071)` (`sobelnet-ms`)", "val_homography_067", "sobelnet-ms", "1_0.7071"))
+#: the columns of the scale-set tables: accuracy, then x SIFT p50 / p90 of both speed runs at both sizes
+_SCALE_SET_COLS = (Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
+                   Col("viewpoint MMA@3", "mma3", split="v"), Col("kpts", "kpts"),
+                   *(Col(f"{size} x SIFT p50 / p90, run {run}",
+                         f"{size}:extract:ratio_to_sift/{size}:extract:p90_ratio_to_sift", source=f"speed{{tag}}_{run}")
+                     for run in ("a", "b") for size in ("640x480", "1280x960")))
+
+
+def _scale_set_table(sets: tuple, tag_prefix: str, what: str) -> Table:
+    """A table of candidate ``image_scales`` (``sets``: (label, validation source, method, speed tag)), each row's
+    two speed runs ``speed<tag_prefix><tag>_<a|b>``; the note says ``what`` ran, then the rule that chose."""
+    return Table(tuple(Row(label, source, method, tag=f"{tag_prefix}{tag}", tag_method="sobelnet")
+                       for label, source, method, tag in sets), _SCALE_SET_COLS,
+                 note=f"Validation benchmark (2048 keypoints, NMS 5, mutual NN, RANSAC 3 px), {what} the highest mean "
+                      "of MMA@1, MMA@3 and H@3 among the sets whose p50 and p90 are at most 0.5x SIFT's at both sizes "
+                      "in both runs.")
+
+
 #: the scale sets measured at three validation image sizes (the ``scale_sizes`` table)
 _SIZE_CHECKED = ("1", "0.7071_0.5", "0.75_0.5", "1_0.5")
 _CONTROL_ROWS = (("default, torch's fixed threads", "sobelnet-fixed-threads"),
@@ -435,7 +477,7 @@ _CONTROL_ROWS = (("default, torch's fixed threads", "sobelnet-fixed-threads"),
 
 
 #: The rows of the scale-change tables: ours and the peers that show the trend (the ``zoom_*`` summary entries).
-_ZOOM_ROWS = (("**default** (`lite`, `image_scales=(0.75, 0.5)`)", "sobelnet"), (_ONE_SCALE_LABEL, "sobelnet-one-scale"),
+_ZOOM_ROWS = ((_DEFAULT_LABEL, "sobelnet"), (_ONE_SCALE_LABEL, "sobelnet-one-scale"),
               (_COARSER_LABEL, "sobelnet-ms"), ("`paper` configuration", "sobelnet-paper"), ("OpenCV RootSIFT", "sift"),
               ("XFeat", "xfeat"), ("ALIKED-t16", "aliked-t16"))
 
@@ -595,7 +637,7 @@ def _rotation_snapshots(root: Path) -> tuple[Row, ...]:
 #: the rotation trade-off: every row from the same run of each benchmark (rotation validation family, upright
 #: validation, test, speed)
 _ROTATION_ROWS = (
-    ("default (`lite`, upright, `image_scales=(0.75, 0.5)`)", "sobelnet"),
+    (f"default (`lite`, upright, `image_scales={_DEFAULT_SCALES}`)", "sobelnet"),
     ("**rotation variant** (`lite` SobelNet, `fast` rotation DesNet, `upright=False`)", "sobelnet-rot"),
     ("`paper` (upright)", "sobelnet-paper"),
     ("`paper`, `upright=False` (the paper's [-90, 90] recipe)", "sobelnet-paper-rot"),
@@ -657,7 +699,7 @@ TABLES: dict[str, Table] = {
                              "configs, median of 20 steps outside a Trainer. The 0.4.0 rows: the same command with "
                              "0.4.0's `losses.py` and `data/sampling.py` in place."),
     "equal_count": Table(tuple(Row(label, "val_equal_count", m) for label, m in (
-        ("**default** (`image_scales=(0.75, 0.5)`), 2048 keypoints", "sobelnet"),
+        (f"**default** (`image_scales={_DEFAULT_SCALES}`), 2048 keypoints", "sobelnet"),
         ("default at RootSIFT's count on each image", "sobelnet@sift-count"),
         ("`image_scales=(1.0,)` (the default to 0.6.3), 2048 keypoints", "sobelnet-one-scale"),
         ("`image_scales=(1.0,)` at RootSIFT's count on each image", "sobelnet-one-scale@sift-count"),
@@ -737,7 +779,9 @@ TABLES: dict[str, Table] = {
         Row("the DesNet trained across the two levels (0.6.6, shipped)", "val_homography_066", "sobelnet"),
         Row("the `lite` SobelNet's localisation fine-tune (0.6.7, shipped), at the rows' score_ratio 0.01",
             "val_sr067_0.01", "sobelnet"),
-        Row("**the default** (0.6.7): the same at its re-checked score_ratio 0.005", "val_homography", "sobelnet"),
+        Row("the same at its re-checked score_ratio 0.005 (0.6.7, shipped)", "val_homography_067", "sobelnet"),
+        Row(f"**the default** (0.6.8): the scale sets re-checked with these networks, `image_scales={_DEFAULT_SCALES}`",
+            "val_homography", "sobelnet"),
         Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True),
         Row("ALIKED-t16", "val_homography_peers", "aliked-t16", peer=True)),
         (Col("%Rep@3", "rep"), Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
@@ -745,8 +789,8 @@ TABLES: dict[str, Table] = {
         note="Validation benchmark, 2048 keypoints, NMS 5, mutual NN. Each group of rows against its own start in "
              "the same protocol: the detector rows with the `fast` DesNet at one scale, the descriptor rows with "
              "the `lite` SobelNet at one scale (both at the `score_ratio` of their time, 0.001), the last rows at "
-             "the default's scales and score_ratio 0.01, then the default; the source lines name each file's "
-             "threshold and scales."),
+             "the scales of 0.6.4-0.6.7, `(0.75, 0.5)`, and score_ratio 0.01, then 0.6.7's threshold, then the "
+             "default's scales of 0.6.8; the source lines name each file's threshold and scales."),
     "lite_localisation": Table(_lite_localisation_rows, _SNAPSHOT_COLS,
                                note=f"{_AT_DEFAULT_0_6_6}, the 0.6.6 `desnet_lite.pth` in every snapshot row. "
                                     f"{_BASELINES_NOTE} Chosen by the rule written before the runs "
@@ -772,7 +816,7 @@ TABLES: dict[str, Table] = {
                                   "and last 3x3 layers factored) 0.61, four layers factored 0.31, stride 16 0.68. "
                                   "Chosen: the highest mean of MMA@1, MMA@3 and H@3."),
     "configurations": Table((
-        Row("**default** (`lite`, `image_scales=(0.75, 0.5)`)", "val_homography", "sobelnet"),
+        Row(_DEFAULT_LABEL, "val_homography", "sobelnet"),
         Row(_ONE_SCALE_LABEL, "val_homography", "sobelnet-one-scale"),
         Row("`fast` (the 0.1-0.5 default)", "val_homography_fast", "sobelnet-fast"),
         Row("`paper` (Fig. 1, Fig. 2)", "val_homography_peers", "sobelnet-paper"),
@@ -796,20 +840,22 @@ TABLES: dict[str, Table] = {
              "one-scale and coarser-scale rows run 0.6.7's networks (the localisation fine-tuned SobelNet, 0.6.6's "
              "cross-level DesNet) at `lite`'s score_ratio of 0.6.7, 0.005; the other `lite` rows ran before them, "
              "at 0.01 (each source line names its score_ratio and the default's image_scales)."),
-    "scale_sets": Table(tuple(Row(label, source, method, tag=f"_scales_{tag}", tag_method="sobelnet")
-                              for label, source, method, tag in _SCALE_SETS),
-        (Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
-         Col("viewpoint MMA@3", "mma3", split="v"), Col("kpts", "kpts"),
-         *(Col(f"{size} x SIFT p50 / p90, run {run}",
-               f"{size}:extract:ratio_to_sift/{size}:extract:p90_ratio_to_sift", source=f"speed{{tag}}_{run}")
-           for run in ("a", "b") for size in ("640x480", "1280x960"))),
-        note="Validation benchmark (2048 keypoints, NMS 5, mutual NN, RANSAC 3 px), the `lite` networks of "
-             "0.6.1-0.6.5 in every row (the scale sets were chosen before the 0.6.6 DesNet), score_ratio 0.01; "
-             "`bench speed --methods sobelnet,sift --image-scales S --repeats 90` (2 threads, idle, the thread "
-             "policy, oneDNN's own primitive cache), two runs per set (a: every set in turn, then b), each with SIFT "
-             "in the same run. Chosen: the "
-             "highest mean of MMA@1, MMA@3 and H@3 among the sets whose p50 and p90 are at most 0.5x SIFT's at "
-             "both sizes in both runs."),
+    "scale_sets": _scale_set_table(
+        _SCALE_SETS, "_scales_", "the `lite` networks of 0.6.1-0.6.5 in every row (the scale sets were chosen "
+        "before the 0.6.6 DesNet), score_ratio 0.01; `bench speed --methods sobelnet,sift --image-scales S "
+        "--repeats 90` (2 threads, idle, the thread policy, oneDNN's own primitive cache), two runs per set (a: "
+        "every set in turn, then b), each with SIFT in the same run. Chosen:"),
+    "scale_sets_068": _scale_set_table(
+        _SCALE_SETS_068, "_scales068_", "0.6.7's networks (the localisation fine-tuned `lite` SobelNet, 0.6.6's "
+        "cross-level DesNet) in every row at `lite`'s score_ratio of 0.6.7, 0.005; `bench speed` as above, two runs "
+        "per set (a: every set in turn, then b). The rule, written before these runs (docs/results/shipped.json, "
+        "`image_scales_068`), is 0.6.3's:"),
+    "scale_sets_068_paired": Table(tuple(Row(f"`({a}, 0.5)` minus `(0.75, 0.5)`", "paired_scales_068", f"{a}_0.5")
+                                         for a in ("0.84", "0.8")), _PAIRED_COLS, precision_col=False,
+                                   note="The two sets of the table above that hold the budget with the means nearest "
+                                        "to `(0.75, 0.5)`'s, pair by pair against its run (the same 200 validation pairs, 0.6.7's "
+                                        "networks, score_ratio 0.005), and the 2.5-97.5 % range of the mean "
+                                        "difference over 2000 resamplings of the pairs (`bench paired`)."),
     "scale_sizes": Table(tuple(Row(label, source, method, tag=f"scales_{tag}", tag_method="sobelnet")
                                for label, source, method, tag in _SCALE_SETS if tag in _SIZE_CHECKED) + tuple(
         Row(label, "val_homography_peers", m, tag="peers", tag_method=m) for label, m in (
@@ -846,18 +892,26 @@ TABLES: dict[str, Table] = {
                                  Row("score_ratio 0.02", "val_ms_sr0.02", "sobelnet"),
                                  Row("OpenCV RootSIFT", "val_homography_peers", "sift")), _CHECK_COLS,
                                 note="Validation benchmark, the networks of 0.6.4 (the `lite` DesNet of 0.6.1-0.6.5) at the "
-                                     "default `image_scales=(0.75, 0.5)`, NMS 5, 2048 keypoints, mutual NN. The same "
+                                     "default of 0.6.4, `image_scales=(0.75, 0.5)`, NMS 5, 2048 keypoints, mutual NN. The same "
                                      "rule as above: at least 75 % of 0.001's keypoints (1074 of 1432)."),
     "score_ratio_067": Table((*(Row(f"score_ratio {r:g}" + (" (the default of 0.6.3-0.6.6)" if r == 0.01 else ""),
                                      f"val_sr067_{r:g}", "sobelnet") if r != 0.005 else
-                                 Row("**score_ratio 0.005 (the default since 0.6.7)**", "val_sr067_0.005", "sobelnet")
+                                 Row("**score_ratio 0.005 (chosen in 0.6.7)**", "val_sr067_0.005", "sobelnet")
                                  for r in (0.001, 0.005, 0.01, 0.02)),
                               Row("control: 0.6.6's SobelNet at score_ratio 0.005", "val_sobelnet066_sr0.005",
                                   "sobelnet"),
                               Row("OpenCV RootSIFT", "val_homography_peers", "sift")), _CHECK_COLS,
-                             note="Validation benchmark, 0.6.7's SobelNet and 0.6.6's DesNet at the default "
-                                  "`image_scales=(0.75, 0.5)`, NMS 5, 2048 keypoints, mutual NN. The same rule as "
+                             note="Validation benchmark, 0.6.7's SobelNet and 0.6.6's DesNet at the default of "
+                                  "0.6.4-0.6.7, `image_scales=(0.75, 0.5)`, NMS 5, 2048 keypoints, mutual NN. The same rule as "
                                   "above: at least 75 % of 0.001's keypoints."),
+    "score_ratio_068": Table((*(Row(f"score_ratio {r:g}", f"val_sr068_{r:g}", "sobelnet") if r != 0.005 else
+                                 Row("**score_ratio 0.005 (the default since 0.6.7)**", "val_scales068_0.84_0.5",
+                                     "sobelnet")
+                                 for r in (0.001, 0.005, 0.01, 0.02)),
+                              Row("OpenCV RootSIFT", "val_homography_peers", "sift")), _CHECK_COLS,
+                             note="Validation benchmark, 0.6.7's networks at the default of 0.6.8, `image_scales=(0.84, "
+                                  "0.5)`, NMS 5, 2048 keypoints, mutual NN. The same rule as above: at least 75 % of "
+                                  "0.001's keypoints."),
     "rotation_scales": Table((Row("**rotation variant, `image_scales=(1.0,)` (its default)**", "rot_val", "sobelnet-rot"),
                               Row("rotation variant, `image_scales=(0.75, 0.5)`", "rot_val_scales_0.75_0.5",
                                   "sobelnet-rot")),

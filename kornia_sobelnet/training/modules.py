@@ -160,7 +160,7 @@ class DescriptorModule(_Stage):
         circle_weight, distill_weight: the total is ``circle_weight * circle + distill_weight * distillation``
             (:func:`~kornia_sobelnet.losses.similarity_distillation_loss`, temperature ``distill_temperature``).
         cross_level: None (the paper) or the ratio of a multi-scale feature's two image scales (``0.5 / 0.75`` for
-            the default ``image_scales=(0.75, 0.5)``): both views are also described resized by it, and the circle
+            ``image_scales=(0.75, 0.5)``, the default of 0.6.4-0.6.7 the shipped DesNet was trained for): both views are also described resized by it, and the circle
             loss runs on the two levels of both views at once (:func:`~kornia_sobelnet.losses.cross_level_pairs`):
             each point is a positive at the level pair mutual NN should match it at, and every other point at either
             level is a negative (not in the paper).
@@ -194,8 +194,8 @@ class DescriptorModule(_Stage):
             raise ValueError("nothing to train: circle_weight is 0 and there is no teacher (model.teacher=...) with a "
                              "positive distill_weight")
         if cross_level is not None and not 0.0 < float(cross_level) < 1.0:
-            raise ValueError(f"cross_level must be None or the ratio of two image scales in (0, 1) (0.6667 for the "
-                             f"default image_scales=(0.75, 0.5)), got {cross_level!r}")
+            raise ValueError(f"cross_level must be None or the ratio of two image scales in (0, 1) (0.6667 for "
+                             f"image_scales=(0.75, 0.5)), got {cross_level!r}")
         self.cross_level = None if cross_level is None else float(cross_level)
 
     def train(self, mode: bool = True):  # the frozen detector (and teacher) always stay in eval mode
