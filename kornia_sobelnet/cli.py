@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from .errors import require_extra
-from .factory import build_feature, image_scales_arg, sample_pair, upright_arg
+from .factory import build_feature, image_scales_arg, image_scales_text, sample_pair, upright_arg
 from .feature import CONFIGS, DEFAULT_CONFIG, default_image_scales
 
 __all__ = ["main", "BAD_INPUT", "check_output_file"]
@@ -43,7 +43,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--image-scales", type=image_scales_arg, default=None, metavar="S[,S...]",
                    help="detect and describe on the image resized by each scale, e.g. 1,0.7071 (wide baselines, "
                         "slower: docs/results.md); default: the config's ("
-                        + ",".join(f"{s:g}" for s in default_image_scales()) + " for lite, the default; 1, the image "
+                        + image_scales_text(default_image_scales()) + " for lite, the default; 1, the image "
                         "as it is, for fast, paper and --upright false)")
 
 

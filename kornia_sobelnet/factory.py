@@ -16,7 +16,7 @@ from .detector import check_image_scales
 from .feature import DEFAULT_CONFIG, SobelNetDesNet
 from .sobelnet import SobelNet
 
-__all__ = ["build_feature", "check_device", "image_scales_arg", "upright_arg", "sample_pair"]
+__all__ = ["build_feature", "check_device", "image_scales_arg", "image_scales_text", "upright_arg", "sample_pair"]
 
 
 def check_device(device: str) -> torch.device:
@@ -43,6 +43,12 @@ def image_scales_arg(text: str) -> tuple[float, ...]:
         return check_image_scales([float(v) for v in text.split(",") if v.strip()])
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e).replace("could not convert string to float", "not a number")) from None
+
+
+def image_scales_text(scales) -> str:
+    """A set of image scales as ``--image-scales`` takes it and result files record it (``"0.84,0.5"``): the
+    inverse of :func:`image_scales_arg`."""
+    return ",".join(f"{s:g}" for s in scales)
 
 
 def upright_arg(text: str) -> bool:

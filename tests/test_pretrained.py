@@ -198,11 +198,13 @@ def test_default_image_scales_are_what_their_rule_picks():
         scales = tuple(float(s) for s in tag.split("_"))
         s = load(source)["summary"][method]["all"]
         means[scales] = (s["mma1"] + s["mma3"] + s["h3"]) / 3
-        ratios = [_lookup(load(f"speed_scales068_{tag}_{run}"), "sobelnet", "all", f"{size}:extract:{k}")
-                  for run in ("a", "b") for size in ("640x480", "1280x960") for k in ("ratio_to_sift", "p90_ratio_to_sift")]
-        assert None not in ratios, tag
-        for run in ("a", "b"):  # each speed run timed the set it is named after
-            assert load(f"speed_scales068_{tag}_{run}")["meta"]["image_scales"]["sobelnet"] == tag.replace("_", ",")
+        ratios = []
+        for run in ("a", "b"):
+            speed = load(f"speed_scales068_{tag}_{run}")
+            assert speed["meta"]["image_scales"]["sobelnet"] == tag.replace("_", ",")  # it timed the set it names
+            ratios += [_lookup(speed, "sobelnet", "all", f"{size}:extract:{k}")
+                       for size in ("640x480", "1280x960") for k in ("ratio_to_sift", "p90_ratio_to_sift")]
+        assert None not in ratios and len(ratios) == 8, tag
         held[scales] = max(ratios) <= 0.5
     assert len(means) == 12 and any(held.values()) and not all(held.values())  # the rule had something to choose
     passing = {s: m for s, m in means.items() if held[s]}

@@ -84,7 +84,7 @@ def test_inline_values_in_running_text_are_generated_and_checked(tmp_path, capsy
 
 @pytest.mark.parametrize("spec, match", [
     ("val_homography:sobelnet:all:nope", "has no number at sobelnet, all, nope"),
-    ("val_homography:[sobelnet,sobelnet-ms]:all:mma1", "needs min, max or range"),
+    ("val_homography:[sobelnet,sobelnet-ms]:all:mma1", "needs min, max, mean or range"),
     ("no_such_file:sobelnet:all:mma1", "no_such_file.json is missing"),
     ("val_homography:sobelnet:mma1", "expected SOURCE:METHOD:SPLIT:KEY"),
     ("val_homography:sobelnet:all:mma1|q", "bad format"),

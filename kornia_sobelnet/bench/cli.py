@@ -12,7 +12,7 @@ import torch
 
 from .. import __version__
 from ..errors import require_extra
-from ..factory import image_scales_arg, upright_arg
+from ..factory import image_scales_arg, image_scales_text, upright_arg
 from ..feature import CONFIG_SCORE_RATIO, default_image_scales
 from .extractors import DEFAULT_METHODS, METHODS, PeerUnavailable, build_extractor, method_image_scales
 
@@ -71,8 +71,8 @@ def run_meta(args, methods=()) -> dict:
                  for m in methods if m.startswith("sobelnet")}
     if "sobelnet-bf16-vs-fp32" in precision and amp == "fp32":  # a pair's first image in bf16, its second in fp32
         precision["sobelnet-bf16-vs-fp32"] = "bf16 / fp32"
-    scales = {m: ",".join(f"{v:g}" for v in method_image_scales(m, getattr(args, "image_scales", None),
-                                                                 getattr(args, "upright", True)))
+    scales = {m: image_scales_text(method_image_scales(m, getattr(args, "image_scales", None),
+                                                       getattr(args, "upright", True)))
               for m in methods if m.startswith("sobelnet")}
     return {"command": getattr(args, "command", None), "date": time.strftime("%Y-%m-%d"),
             "torch": torch.__version__, "threads": getattr(args, "threads", torch.get_num_threads()),
@@ -457,7 +457,7 @@ def add_bench_parser(sub) -> None:
         p.add_argument("--weights", default=None, help="SobelNet/DesNet weights folder (default: packaged)")
         p.add_argument("--image-scales", type=image_scales_arg, default=None, metavar="S[,S...]",
                        help="our methods detect and describe on the image resized by each scale (default: each "
-                            "config's own, " + ",".join(f"{s:g}" for s in default_image_scales())
+                            "config's own, " + image_scales_text(default_image_scales())
                             + " for the default; sobelnet-ms, sobelnet-ms-budget and "
                             "sobelnet-one-scale keep their own)")
         p.add_argument("--upright", type=upright_arg, default=True, metavar="true|false",

@@ -236,7 +236,7 @@ def _inline_terms(term: str, ctx: _Ctx) -> list[float]:
 def _inline_term(term: str, ctx: _Ctx) -> float:
     values = _inline_terms(term, ctx)
     if len(values) != 1:
-        raise ValueError(f"inline value {term!r}: a list [...] needs min, max or range")
+        raise ValueError(f"inline value {term!r}: a list [...] needs min, max, mean or range")
     return values[0]
 
 
@@ -435,22 +435,27 @@ _SCALE_SETS = (("`(1.0,)` (the default to 0.6.3)", "val_homography_065", "sobeln
                ("`(1.0, 0.5)`", "val_lite_ms05", "sobelnet", "1_0.5"),
                ("`(0.6, 0.4)`", "val_scales_0.6_0.4", "sobelnet", "0.6_0.4"),
                ("`(0.75, 0.5, 0.35)`", "val_scales_0.75_0.5_0.35", "sobelnet", "0.75_0.5_0.35"))
+
+
+def _scale_set_068(tag: str, note: str = "", source: str = "", method: str = "sobelnet") -> tuple[str, str, str, str]:
+    """A row of :data:`_SCALE_SETS_068` from its speed tag (``"0.84_0.5"``): the label is the set as Python writes
+    it (bold for the package's default), then ``note``; the validation source is ``val_scales068_<tag>`` unless
+    given."""
+    scales = tuple(float(s) for s in tag.split("_"))
+    label = f"`{scales}`" + (f" ({note})" if note else "")
+    return (f"**{label}**" if scales == default_image_scales() else label), source or f"val_scales068_{tag}", method, tag
+
+
 #: 0.6.8's re-check of the candidate sets with 0.6.7's networks at lite's score_ratio 0.005 (the ``scale_sets_068``
 #: table; rule: docs/results/shipped.json ``image_scales_068.rule``): (label, validation source and method, tag of its
 #: two speed runs ``speed_scales068_<tag>_<a|b>``). The three sets 0.6.7 ran as methods of its default run
 #: (val_homography_067) keep that run.
-_SCALE_SETS_068 = (("`(1.0,)` (the default to 0.6.3)", "val_homography_067", "sobelnet-one-scale", "1"),
-                   *((f"`({a}, {b})`", f"val_scales068_{a}_{b}", "sobelnet", f"{a}_{b}")
-                     for a, b in (("0.7071", "0.5"),)),
-                   ("`(0.75, 0.5)` (the default of 0.6.4-0.6.7)", "val_homography_067", "sobelnet", "0.75_0.5"),
-                   ("`(0.8, 0.5)`", "val_scales068_0.8_0.5", "sobelnet", "0.8_0.5"),
-                   ("**`(0.84, 0.5)` (the default since 0.6.8)**", "val_scales068_0.84_0.5", "sobelnet", "0.84_0.5"),
-                   *((f"`({a}, {b})`", f"val_scales068_{a}_{b}", "sobelnet", f"{a}_{b}")
-                     for a, b in (("0.8", "0.6"), ("0.84", "0.6"), ("0.9", "0.6"))),
-                   ("`(1.0, 0.5)`", "val_scales068_1_0.5", "sobelnet", "1_0.5"),
-                   ("`(0.6, 0.4)`", "val_scales068_0.6_0.4", "sobelnet", "0.6_0.4"),
-                   ("`(0.75, 0.5, 0.35)`", "val_scales068_0.75_0.5_0.35", "sobelnet", "0.75_0.5_0.35"),
-                   ("`(1.0, 0.7071)` (`sobelnet-ms`)", "val_homography_067", "sobelnet-ms", "1_0.7071"))
+_SCALE_SETS_068 = tuple(_scale_set_068(*row) for row in (
+    ("1", "the default to 0.6.3", "val_homography_067", "sobelnet-one-scale"), ("0.7071_0.5",),
+    ("0.75_0.5", "the default of 0.6.4-0.6.7", "val_homography_067"), ("0.8_0.5",),
+    ("0.84_0.5", "the default since 0.6.8"), ("0.8_0.6",), ("0.84_0.6",), ("0.9_0.6",), ("1_0.5",), ("0.6_0.4",),
+    ("0.75_0.5_0.35",), ("1_0.7071", "`sobelnet-ms`", "val_homography_067", "sobelnet-ms")))
+
 #: the columns of the scale-set tables: accuracy, then x SIFT p50 / p90 of both speed runs at both sizes
 _SCALE_SET_COLS = (Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
                    Col("viewpoint MMA@3", "mma3", split="v"), Col("kpts", "kpts"),
