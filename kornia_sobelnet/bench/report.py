@@ -16,7 +16,7 @@ import itertools
 import json
 import re
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from ..feature import default_image_scales
@@ -464,11 +464,14 @@ _SCALE_SET_COLS = (Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("
                      for run in ("a", "b") for size in ("640x480", "1280x960")))
 
 
-def _scale_set_table(sets: tuple, tag_prefix: str, what: str) -> Table:
+def _scale_set_table(sets: tuple, tag_prefix: str, what: str, baselines: tuple[Row, ...] = ()) -> Table:
     """A table of candidate ``image_scales`` (``sets``: (label, validation source, method, speed tag)), each row's
-    two speed runs ``speed<tag_prefix><tag>_<a|b>``; the note says ``what`` ran, then the rule that chose."""
+    two speed runs ``speed<tag_prefix><tag>_<a|b>``, then the ``baselines`` rows (their speed from the first set's
+    runs, where those timed their method: RootSIFT's 1.00); the note says ``what`` ran, then the rule that chose."""
+    first = f"{tag_prefix}{sets[0][3]}"
     return Table(tuple(Row(label, source, method, tag=f"{tag_prefix}{tag}", tag_method="sobelnet")
-                       for label, source, method, tag in sets), _SCALE_SET_COLS,
+                       for label, source, method, tag in sets)
+                 + tuple(replace(r, tag=first, tag_method=r.method) for r in baselines), _SCALE_SET_COLS,
                  note=f"Validation benchmark (2048 keypoints, NMS 5, mutual NN, RANSAC 3 px), {what} the highest mean "
                       "of MMA@1, MMA@3 and H@3 among the sets whose p50 and p90 are at most 0.5x SIFT's at both sizes "
                       "in both runs.")
@@ -852,9 +855,12 @@ TABLES: dict[str, Table] = {
         "every set in turn, then b), each with SIFT in the same run. Chosen:"),
     "scale_sets_068": _scale_set_table(
         _SCALE_SETS_068, "_scales068_", "0.6.7's networks (the localisation fine-tuned `lite` SobelNet, 0.6.6's "
-        "cross-level DesNet) in every row at `lite`'s score_ratio of 0.6.7, 0.005; `bench speed` as above, two runs "
-        "per set (a: every set in turn, then b). The rule, written before these runs (docs/results/shipped.json, "
-        "`image_scales_068`), is 0.6.3's:"),
+        "cross-level DesNet) in every set's row at `lite`'s score_ratio of 0.6.7, 0.005; `bench speed` as above, two runs "
+        "per set (a: every set in turn, then b). The baselines on the same validation protocol: the untrained "
+        "networks at the default's scales, the `paper` configuration and RootSIFT (their times: \"Speed\" below). "
+        "The rule, written before these runs (docs/results/shipped.json, `image_scales_068`), is 0.6.3's:",
+        (Row("untrained (both networks random, seed 0)", "val_homography", "sobelnet-random"),
+         *_SNAPSHOT_BASELINES[1:])),
     "scale_sets_068_paired": Table(tuple(Row(f"`({a}, 0.5)` minus `(0.75, 0.5)`", "paired_scales_068", f"{a}_0.5")
                                          for a in ("0.84", "0.8")), _PAIRED_COLS, precision_col=False,
                                    note="The two sets of the table above that hold the budget with the means nearest "
