@@ -452,14 +452,20 @@ def to_gray_tensor(image: ArrayLike, channel_order: str = "rgb") -> torch.Tensor
         # in row chunks of ~1 MP: no 3-channel float copy of a large image (a 100 MP photo: 1.2 GB)
         h, w = image.shape[:2]
         out = torch.empty(h, w, dtype=torch.float32)
+        # a read-only array (np.asarray of a PIL image, a memory map) reaches torch as numpy's float32 copy of the
+        # rows: torch warns about sharing a non-writable array
+        shared = image.flags.writeable
         for a, e in row_strips(h, w, 1 << 20):
-            t = torch.from_numpy(np.ascontiguousarray(image[a:e, :, rgb])).to(torch.float32)
+            rows = image[a:e, :, rgb]
+            t = (torch.from_numpy(np.ascontiguousarray(rows)).to(torch.float32) if shared
+                 else torch.from_numpy(np.ascontiguousarray(rows, dtype=np.float32)))
             torch.matmul(t, _GRAY_WEIGHTS / 255.0, out=out[a:e])
         return out.clamp_(0.0, 1.0)[None, None]
     if isinstance(image, np.ndarray):
         if image.dtype == object or not (np.issubdtype(image.dtype, np.number) or image.dtype == bool):
             raise TypeError(f"image array has unsupported dtype {image.dtype}")
-        t = torch.from_numpy(np.ascontiguousarray(image))
+        # a read-only array (np.asarray of a PIL image, a memory map) is copied: torch warns about sharing one
+        t = torch.from_numpy(np.ascontiguousarray(image) if image.flags.writeable else np.array(image, order="C"))
         if t.dim() == 3 and t.shape[-1] in (1, 3, 4):  # HxWxC numpy layout
             t = t.permute(2, 0, 1)
     elif isinstance(image, torch.Tensor):

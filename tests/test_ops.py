@@ -103,6 +103,27 @@ class TestToGray:
         gray = to_gray_tensor(rgb[..., 0].numpy())
         torch.testing.assert_close(gray, rgb[None, None, :, :, 0].float() / 255)
 
+    def test_read_only_arrays_convert_without_a_warning(self):
+        """``np.asarray(PIL.Image.open(...))`` is read-only: every layout converts to the writable array's grey, and
+        torch's "The given NumPy array is not writable" warning (once per process, so checked in a fresh one) never
+        comes from the conversion."""
+        import subprocess
+        import sys
+
+        code = (
+            "import warnings, numpy as np\n"
+            "warnings.simplefilter('error')\n"
+            "from kornia_sobelnet.ops import to_gray_tensor\n"
+            "rgb = (np.arange(40 * 50 * 3) % 251).astype(np.uint8).reshape(40, 50, 3)\n"
+            "for a in (rgb, rgb[..., 0], rgb.astype(np.float32) / 255, rgb[..., :1]):\n"
+            "    want = to_gray_tensor(a)\n"
+            "    ro = a.copy(); ro.flags.writeable = False\n"
+            "    for order in ('rgb', 'bgr'):\n"
+            "        assert (to_gray_tensor(ro, order) == to_gray_tensor(a, order)).all()\n"
+            "print('ok')\n")
+        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=False)
+        assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr[-2000:]
+
     def test_gray_size_is_the_conversions_size(self):
         """gray_size reads from the shape alone the (H, W) that to_gray_tensor gives, for every layout it takes."""
         rgb = (np.random.default_rng(0).random((40, 50, 3)) * 255).astype(np.uint8)
