@@ -142,6 +142,29 @@ def test_shipped_lite_sobelnet_is_the_snapshot_its_rule_chose():
     assert max(passing, key=lambda n: passing[n]["mean3"]["mean"]) == runs["shipped"]
 
 
+def test_the_desnet_fine_tune_at_0_6_8s_ratio_ships_only_by_its_rule():
+    """The fine-tunes of 0.6.9 (``ftD`` at 0.6.8's level ratio, ``ftE`` its control): every planned snapshot was
+    measured and paired against 0.6.8's default, and what shipped.json records as shipped (nothing, or ``ftD`` step
+    3000) is what its rule gives: the paired mean of MMA@1, MMA@3 and H@3 above 0 (range's lower end) and at least
+    the control's at the same step; the packaged DesNet is the shipped run's snapshot either way."""
+    import json
+
+    from kornia_sobelnet.weights import load_weights
+
+    shipped = json.loads((RESULTS / "shipped.json").read_text())
+    runs = shipped["desnet_lite_ft_068_runs"]
+    paired = json.loads((RESULTS / "paired_lite_ft_068.json").read_text())["summary"]
+    assert sorted(paired) == sorted(f"{r}_{s}" for r in runs["runs"] for s in runs["steps"])
+    for name in paired:
+        assert (RESULTS / f"val_lite_{name}.json").is_file()
+    last = max(runs["steps"])
+    cand, control = paired[f"ftD_{last}"]["all"]["mean3"], paired[f"ftE_{last}"]["all"]["mean3"]
+    passes = cand["lo"] > 0 and cand["mean"] >= control["mean"]
+    assert runs["shipped"] == (f"ftD_{last}" if passes else None)
+    if runs["shipped"] is None:  # the DesNet of 0.6.6 stays: the step of its own run
+        assert load_weights("desnet_lite")["step"] == int(shipped["desnet_lite_ft_runs"]["shipped"].rsplit("_", 1)[1])
+
+
 @pytest.mark.skipif(not SHARED_TRAIN.is_dir(), reason="../shared/data/train is not here")
 def test_shipped_weights_never_trained_on_a_validation_photo():
     """The committed training-file lists of the shipped runs (the `fast` DesNet's, the default's DesNet fine-tune

@@ -546,10 +546,11 @@ _FT_RUNS = {"ftA": ("scale change 0.5-2.0", "`data.transform.scale=[0.5,2.0]`"),
             "ftC": ("scale change 0.5-2.0 + the cross-level circle loss", "`model.cross_level=0.6667`")}
 
 
-def _run_snapshot_rows(root: Path, start: Row, shipped_key: str, runs: dict[str, str]) -> tuple[Row, ...]:
+def _run_snapshot_rows(root: Path, start: Row, shipped_key: str, runs: dict[str, str],
+                       baselines: tuple[Row, ...] | None = None) -> tuple[Row, ...]:
     """``start``, then the snapshots of each fine-tuning run of ``runs`` (name -> its description), found as
     ``docs/results/val_lite_<run>_<step>.json``; the one shipped.json's ``<shipped_key>.shipped`` names
-    (``"<run>_<step>"``) in bold."""
+    (``"<run>_<step>"``) in bold; then ``baselines`` (default :data:`_SNAPSHOT_BASELINES`)."""
     shipped = _shipped(root).get(shipped_key, {}).get("shipped")  # None: none shipped
 
     def label(run: str, st: int) -> str:
@@ -557,7 +558,8 @@ def _run_snapshot_rows(root: Path, start: Row, shipped_key: str, runs: dict[str,
         return f"**{text} (shipped)**" if shipped == f"{run}_{st}" else text
 
     return (start,) + tuple(Row(label(run, st), f"val_lite_{run}_{st}", "sobelnet")
-                            for run in runs for st in _steps(root, f"val_lite_{run}_")) + _SNAPSHOT_BASELINES
+                            for run in runs for st in _steps(root, f"val_lite_{run}_")) + (
+        _SNAPSHOT_BASELINES if baselines is None else baselines)
 
 
 _BASELINES_NOTE = ("The last three rows, the same protocol: the untrained networks, the `paper` configuration and "
@@ -603,6 +605,22 @@ def _lite_localisation_rows(root: Path) -> tuple[Row, ...]:
                 "val_homography_066", "sobelnet")
     return _run_snapshot_rows(root, start, "sobelnet_lite_loc_runs",
                               {run: f"+ localisation term, {what}" for run, what in _LOC_RUNS.items()})
+
+
+#: the fine-tunes of the ``lite`` DesNet at 0.6.8's level ratio (0.6.9): name -> what it runs
+_FT068_RUNS = {"ftD": "the cross-level circle loss at 0.6.8's level ratio (`model.cross_level=0.5952`)",
+               "ftE": "the control: the shipped ratio (`model.cross_level=0.6667`), the same steps"}
+
+
+def _lite_finetune_068_rows(root: Path) -> tuple[Row, ...]:
+    """0.6.8's default (``val_homography_068``: 0.6.6's DesNet, trained at 0.6.4-0.6.7's level ratio), then the
+    snapshots of the two fine-tunes of that DesNet (``docs/results/val_lite_ftD_<step>.json``: at 0.6.8's ratio;
+    ``val_lite_ftE_<step>``: the control at the shipped ratio)."""
+    start = Row("0.6.8's default: `desnet_lite.pth` of 0.6.6 (`cross_level=0.6667`), the start of both runs",
+                "val_homography_068", "sobelnet")
+    untrained = Row("untrained (both networks random, seed 0)", "val_homography_068", "sobelnet-random")
+    return _run_snapshot_rows(root, start, "desnet_lite_ft_068_runs", _FT068_RUNS,
+                              (untrained,) + _SNAPSHOT_BASELINES[1:])
 
 
 def _paired_cols(*metrics: tuple[str, str]) -> tuple[Col, ...]:
@@ -790,6 +808,8 @@ TABLES: dict[str, Table] = {
         Row("the same at its re-checked score_ratio 0.005 (0.6.7, shipped)", "val_homography_067", "sobelnet"),
         Row(f"**the default** (0.6.8): the scale sets re-checked with these networks, `image_scales={_DEFAULT_SCALES}`",
             "val_homography", "sobelnet"),
+        Row("the DesNet's cross-level loss at 0.6.8's level ratio, step +3000 (0.6.9, dropped)", "val_lite_ftD_3000",
+            "sobelnet"),
         Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True),
         Row("ALIKED-t16", "val_homography_peers", "aliked-t16", peer=True)),
         (Col("%Rep@3", "rep"), Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
@@ -798,13 +818,21 @@ TABLES: dict[str, Table] = {
              "the same protocol: the detector rows with the `fast` DesNet at one scale, the descriptor rows with "
              "the `lite` SobelNet at one scale (both at the `score_ratio` of their time, 0.001), the last rows at "
              "the scales of 0.6.4-0.6.7, `(0.75, 0.5)`, and score_ratio 0.01, then 0.6.7's threshold, then the "
-             "default's scales of 0.6.8; the source lines name each file's threshold and scales."),
+             "default's scales of 0.6.8 (the row after it too); the source lines name each file's threshold and "
+             "scales."),
     "lite_localisation": Table(_lite_localisation_rows, _SNAPSHOT_COLS,
                                note=f"{_AT_DEFAULT_0_6_6}, the 0.6.6 `desnet_lite.pth` in every snapshot row. "
                                     f"{_BASELINES_NOTE} Chosen by the rule written before the runs "
                                     "(docs/training.md)."),
     "lite_localisation_paired": Table(_paired_rows("paired_lite_loc", "the start", _LOC_RUNS), _PAIRED_COLS,
                                       precision_col=False, note=f"{_PAIRED_NOTE}."),
+    "lite_finetune_068": Table(_lite_finetune_068_rows, _SNAPSHOT_COLS,
+                               note="Validation benchmark at the default's settings of 0.6.8 (`image_scales=(0.84, "
+                                    "0.5)`, 2048 keypoints, NMS 5, score_ratio 0.005), 0.6.7's `sobelnet_lite.pth` "
+                                    f"in every row. {_BASELINES_NOTE} Decided by the rule written before the runs "
+                                    "(docs/training.md)."),
+    "lite_finetune_068_paired": Table(_paired_rows("paired_lite_ft_068", "0.6.8's default", _FT068_RUNS),
+                                      _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
     "multiview_paired": Table(_paired_rows("paired_multiview", "0.6.5's DesNet"), _MULTIVIEW_PAIRED_COLS,
                               precision_col=False,
         note="0.6.6's default (its DesNet, 0.6.0-0.6.6's SobelNet) minus the same run with the `desnet_lite.pth` of "
