@@ -116,7 +116,6 @@ class TestToGray:
             "from kornia_sobelnet.ops import to_gray_tensor\n"
             "rgb = (np.arange(40 * 50 * 3) % 251).astype(np.uint8).reshape(40, 50, 3)\n"
             "for a in (rgb, rgb[..., 0], rgb.astype(np.float32) / 255, rgb[..., :1]):\n"
-            "    want = to_gray_tensor(a)\n"
             "    ro = a.copy(); ro.flags.writeable = False\n"
             "    for order in ('rgb', 'bgr'):\n"
             "        assert (to_gray_tensor(ro, order) == to_gray_tensor(a, order)).all()\n"
