@@ -107,18 +107,22 @@ def test_shipped_fast_desnet_is_the_recorded_snapshot():
 
 
 def test_shipped_lite_desnet_is_the_recorded_fine_tune_snapshot():
-    """shipped.json names the fine-tune snapshot of the default's DesNet (``<run>_<step>``); the packaged file is that
-    step, and that snapshot was measured on validation and compared pair by pair with the start (bench paired)."""
+    """shipped.json names the fine-tune snapshot of the default's DesNet (``<run>_<step>``: since 0.6.10 ``ftH`` step
+    6000, the circle loss at gamma 16, continued from 0.6.6's ``ftC`` step 6000); the packaged file is that step,
+    and that snapshot was measured on validation and compared pair by pair with 0.6.8's default (bench paired); the
+    file it started from passed its own rule in 0.6.6 (MMA@3 above its start)."""
     import json
 
     from kornia_sobelnet.weights import load_weights
 
-    ft = json.loads((RESULTS / "shipped.json").read_text())["desnet_lite_ft_runs"]
-    run, step = ft["shipped"].rsplit("_", 1)
+    shipped = json.loads((RESULTS / "shipped.json").read_text())
+    run, step = shipped["desnet_lite_gamma_runs"]["continuation"]["shipped"].rsplit("_", 1)
     assert load_weights("desnet_lite")["step"] == int(step)
     assert (RESULTS / f"val_lite_{run}_{step}.json").is_file()
-    paired = json.loads((RESULTS / "paired_lite_ft.json").read_text())["summary"]
-    assert f"{run}_{step}" in paired and paired[f"{run}_{step}"]["all"]["mma3"]["lo"] > 0  # the shipping rule's test
+    paired = json.loads((RESULTS / "paired_lite_ft_0610.json").read_text())["summary"]
+    assert paired[f"{run}_{step}"]["all"]["mean3"]["lo"] > 0  # the shipping rule's test
+    start = shipped["desnet_lite_ft_runs"]["shipped"]  # 0.6.6's file, the warm start of every 0.6.9-0.6.10 run
+    assert json.loads((RESULTS / "paired_lite_ft.json").read_text())["summary"][start]["all"]["mma3"]["lo"] > 0
 
 
 def test_shipped_lite_sobelnet_is_the_snapshot_its_rule_chose():
@@ -146,10 +150,8 @@ def test_the_desnet_fine_tune_at_0_6_8s_ratio_ships_only_by_its_rule():
     """The fine-tunes of 0.6.9 (``ftD`` at 0.6.8's level ratio, ``ftE`` its control): every planned snapshot was
     measured and paired against 0.6.8's default, and what shipped.json records as shipped (nothing, or ``ftD`` step
     3000) is what its rule gives: the paired mean of MMA@1, MMA@3 and H@3 above 0 (range's lower end) and at least
-    the control's at the same step; the packaged DesNet is the shipped run's snapshot either way."""
+    the control's at the same step; the packaged DesNet is a later rule's either way."""
     import json
-
-    from kornia_sobelnet.weights import load_weights
 
     shipped = json.loads((RESULTS / "shipped.json").read_text())
     runs = shipped["desnet_lite_ft_068_runs"]
@@ -161,21 +163,63 @@ def test_the_desnet_fine_tune_at_0_6_8s_ratio_ships_only_by_its_rule():
     cand, control = paired[f"ftD_{last}"]["all"]["mean3"], paired[f"ftE_{last}"]["all"]["mean3"]
     passes = cand["lo"] > 0 and cand["mean"] >= control["mean"]
     assert runs["shipped"] == (f"ftD_{last}" if passes else None)
-    if runs["shipped"] is None:  # the DesNet of 0.6.6 stays: the step of its own run
-        assert load_weights("desnet_lite")["step"] == int(shipped["desnet_lite_ft_runs"]["shipped"].rsplit("_", 1)[1])
+    # nothing shipped in 0.6.9: the packaged DesNet is a later rule's (test_the_0_6_10_desnet_fine_tunes_...)
+    assert runs["shipped"] is not None or shipped["desnet_lite_gamma_runs"]["continuation"]["shipped"] is not None
+
+
+def test_the_0_6_10_desnet_fine_tunes_ship_only_by_their_rules():
+    """The fine-tunes of 0.6.10 (``ftH`` / ``ftI``: the circle loss at gamma 16 / 64, ``ftJ`` / ``ftK``: its points 3 /
+    5 px apart, ``ftH`` continued to step 6000; ``ftD`` of 0.6.9 the control): every planned snapshot was measured
+    and paired against 0.6.8's default, and what each rule in shipped.json records as shipped is what the rule gives
+    from the committed paired file: the candidate's paired mean of MMA@1, MMA@3 and H@3 above 0 (range's lower end)
+    and at least the control's at step 3000, the higher mean if both qualify."""
+    import json
+
+    from kornia_sobelnet.weights import load_weights
+
+    shipped = json.loads((RESULTS / "shipped.json").read_text())
+    paired = json.loads((RESULTS / "paired_lite_ft_0610.json").read_text())["summary"]
+    control = paired["ftD_3000"]["all"]["mean3"]["mean"]
+
+    def pick(candidates: list[str]) -> str | None:
+        ok = {c: paired[c]["all"]["mean3"] for c in candidates}
+        ok = {c: m["mean"] for c, m in ok.items() if m["lo"] > 0 and m["mean"] >= control}
+        return max(ok, key=ok.get) if ok else None
+
+    rules = [shipped["desnet_lite_gamma_runs"], shipped["desnet_lite_close_negatives_runs"]]
+    rules.append({**rules[0]["continuation"], "runs": [rules[0]["continuation"]["run"]]})
+    winners = []
+    for rule in rules:
+        planned = [f"{r}_{s}" for r in rule["runs"] for s in rule["steps"]]
+        assert set(planned) <= set(paired)
+        for name in planned:
+            assert (RESULTS / f"val_lite_{name}.json").is_file()
+        last = max(rule["steps"])
+        assert rule["shipped"] == pick([f"{r}_{last}" for r in rule["runs"]])
+        winners += [rule["shipped"]] if rule["shipped"] else []
+    assert len(winners) <= 1
+    step = load_weights("desnet_lite")["step"]
+    if winners:
+        assert step == int(winners[0].rsplit("_", 1)[1])
+    else:  # the DesNet of 0.6.6 stays: the step of its own run
+        assert step == int(shipped["desnet_lite_ft_runs"]["shipped"].rsplit("_", 1)[1])
 
 
 @pytest.mark.skipif(not SHARED_TRAIN.is_dir(), reason="../shared/data/train is not here")
 def test_shipped_weights_never_trained_on_a_validation_photo():
-    """The committed training-file lists of the shipped runs (the `fast` DesNet's, the default's DesNet fine-tune
-    ``ftC``, and the list shipped.json names for the SobelNet's localisation fine-tune: the same file) against the
+    """The committed training-file lists of the shipped runs (the `fast` DesNet's, the default's DesNet fine-tunes
+    ``ftC`` and ``ftH``: one file, as shipped.json records, and the list it names for the SobelNet's localisation
+    fine-tune: the same file) against the
     collection's held-out split: each is the whole training split, disjoint from the held-out photos."""
     import json
 
     from kornia_sobelnet.data.dataset import list_images
     from kornia_sobelnet.data.split import read_file_list, split_files
 
-    sobelnet_list = json.loads((RESULTS / "shipped.json").read_text())["sobelnet_lite_run"]["train_files"].split()[0]
+    shipped = json.loads((RESULTS / "shipped.json").read_text())
+    sobelnet_list = shipped["sobelnet_lite_run"]["train_files"].split()[0]
+    assert shipped["desnet_lite_gamma_runs"]["continuation"]["train_files"].split()[0] == \
+        "docs/results/desnet_lite_ftC_train_files.txt"
     lists = {RESULTS / "desnet_fast_train_files.txt", RESULTS / "desnet_lite_ftC_train_files.txt",
              RESULTS.parents[1] / sobelnet_list}
     train, held = split_files(list_images(SHARED_TRAIN), SHARED_TRAIN, 0.05)

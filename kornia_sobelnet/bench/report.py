@@ -623,6 +623,53 @@ def _lite_finetune_068_rows(root: Path) -> tuple[Row, ...]:
                               (untrained,) + _SNAPSHOT_BASELINES[1:])
 
 
+#: the fine-tunes of the ``lite`` DesNet of 0.6.10: name -> what it changes against ``ftD`` (0.6.9, the paper's
+#: circle loss: ``gamma = 1``, points 7 px apart), their control
+_FT0610_RUNS = {"ftD": "the control: the paper's circle loss (0.6.9's `ftD`)",
+                "ftH": "the circle loss at `gamma = 16` (`model.loss.gamma=16`)",
+                "ftI": "the circle loss at `gamma = 64` (`model.loss.gamma=64`)",
+                "ftJ": "points 3 px apart (`model.sampling.min_distance=3`)",
+                "ftK": "points 5 px apart (`model.sampling.min_distance=5`)"}
+#: the shipped.json entries of the 0.6.10 runs' rules (a continuation's rule inside its run's entry)
+_FT0610_RULES = ("desnet_lite_gamma_runs", "desnet_lite_close_negatives_runs")
+
+
+def _ft0610_shipped(root: Path) -> str | None:
+    """The ``<run>_<step>`` one of the 0.6.10 rules shipped (None: none did)."""
+    shipped = _shipped(root)
+    for key in _FT0610_RULES:
+        entry = shipped.get(key, {})
+        for rule in (entry, entry.get("continuation", {})):
+            if rule.get("shipped"):
+                return rule["shipped"]
+    return None
+
+
+def _lite_finetune_0610_rows(root: Path) -> tuple[Row, ...]:
+    """0.6.8's default (``val_homography_068``), then the snapshots of the control (``val_lite_ftD_<step>``) and of
+    the 0.6.10 runs (``val_lite_<ftH|ftI|ftJ|ftK>_<step>``), all from 0.6.6's DesNet with ``ftD``'s command
+    otherwise; the snapshot a rule shipped in bold."""
+    start = Row("0.6.8's default: `desnet_lite.pth` of 0.6.6, the start of every run", "val_homography_068",
+                "sobelnet")
+    untrained = Row("untrained (both networks random, seed 0)", "val_homography_068", "sobelnet-random")
+    shipped = _ft0610_shipped(root)
+
+    def label(run: str, st: int) -> str:
+        text = f"{_FT0610_RUNS[run]}, step +{st}"
+        return f"**{text} (shipped)**" if shipped == f"{run}_{st}" else text
+
+    return (start,) + tuple(Row(label(run, st), f"val_lite_{run}_{st}", "sobelnet")
+                            for run in _FT0610_RUNS for st in _steps(root, f"val_lite_{run}_")) + (
+        (untrained,) + _SNAPSHOT_BASELINES[1:])
+
+
+def _at_default_0_6_8(rules: str) -> str:
+    """The note of a snapshot table at 0.6.8's default settings, decided by ``rules`` written before the runs."""
+    return ("Validation benchmark at the default's settings of 0.6.8 (`image_scales=(0.84, 0.5)`, 2048 keypoints, NMS "
+            f"5, score_ratio 0.005), 0.6.7's `sobelnet_lite.pth` in every row. {_BASELINES_NOTE} Decided by {rules} "
+            "written before the runs (docs/training.md).")
+
+
 def _paired_cols(*metrics: tuple[str, str]) -> tuple[Col, ...]:
     """The columns of a ``bench paired`` table: each (label, key) of ``metrics`` as "difference [range]", then the
     pair count."""
@@ -806,10 +853,14 @@ TABLES: dict[str, Table] = {
         Row("the `lite` SobelNet's localisation fine-tune (0.6.7, shipped), at the rows' score_ratio 0.01",
             "val_sr067_0.01", "sobelnet"),
         Row("the same at its re-checked score_ratio 0.005 (0.6.7, shipped)", "val_homography_067", "sobelnet"),
-        Row(f"**the default** (0.6.8): the scale sets re-checked with these networks, `image_scales={_DEFAULT_SCALES}`",
-            "val_homography", "sobelnet"),
+        Row(f"the scale sets re-checked with these networks, `image_scales={_DEFAULT_SCALES}` (0.6.8, shipped)",
+            "val_homography_068", "sobelnet"),
         Row("the DesNet's cross-level loss at 0.6.8's level ratio, step +3000 (0.6.9, dropped)", "val_lite_ftD_3000",
             "sobelnet"),
+        Row("harder negatives: the DesNet's points 3 px apart, step +3000 (0.6.10, dropped)", "val_lite_ftJ_3000",
+            "sobelnet"),
+        Row("**the default** (0.6.10): the DesNet's circle loss at `gamma = 16`, step +6000 (shipped)",
+            "val_homography", "sobelnet"),
         Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True),
         Row("ALIKED-t16", "val_homography_peers", "aliked-t16", peer=True)),
         (Col("%Rep@3", "rep"), Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
@@ -818,7 +869,7 @@ TABLES: dict[str, Table] = {
              "the same protocol: the detector rows with the `fast` DesNet at one scale, the descriptor rows with "
              "the `lite` SobelNet at one scale (both at the `score_ratio` of their time, 0.001), the last rows at "
              "the scales of 0.6.4-0.6.7, `(0.75, 0.5)`, and score_ratio 0.01, then 0.6.7's threshold, then the "
-             "default's scales of 0.6.8 (the row after it too); the source lines name each file's threshold and "
+             "default's scales of 0.6.8 (the rows after it too); the source lines name each file's threshold and "
              "scales."),
     "lite_localisation": Table(_lite_localisation_rows, _SNAPSHOT_COLS,
                                note=f"{_AT_DEFAULT_0_6_6}, the 0.6.6 `desnet_lite.pth` in every snapshot row. "
@@ -826,21 +877,25 @@ TABLES: dict[str, Table] = {
                                     "(docs/training.md)."),
     "lite_localisation_paired": Table(_paired_rows("paired_lite_loc", "the start", _LOC_RUNS), _PAIRED_COLS,
                                       precision_col=False, note=f"{_PAIRED_NOTE}."),
-    "lite_finetune_068": Table(_lite_finetune_068_rows, _SNAPSHOT_COLS,
-                               note="Validation benchmark at the default's settings of 0.6.8 (`image_scales=(0.84, "
-                                    "0.5)`, 2048 keypoints, NMS 5, score_ratio 0.005), 0.6.7's `sobelnet_lite.pth` "
-                                    f"in every row. {_BASELINES_NOTE} Decided by the rule written before the runs "
-                                    "(docs/training.md)."),
+    "lite_finetune_068": Table(_lite_finetune_068_rows, _SNAPSHOT_COLS, note=_at_default_0_6_8("the rule")),
     "lite_finetune_068_paired": Table(_paired_rows("paired_lite_ft_068", "0.6.8's default", _FT068_RUNS),
                                       _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
+    "lite_finetune_0610": Table(_lite_finetune_0610_rows, _SNAPSHOT_COLS, note=_at_default_0_6_8("the rules")),
+    "lite_finetune_0610_paired": Table(_paired_rows("paired_lite_ft_0610", "0.6.8's default", _FT0610_RUNS),
+                                       _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
     "multiview_paired": Table(_paired_rows("paired_multiview", "0.6.5's DesNet"), _MULTIVIEW_PAIRED_COLS,
                               precision_col=False,
         note="0.6.6's default (its DesNet, 0.6.0-0.6.6's SobelNet) minus the same run with the `desnet_lite.pth` of "
              "0.6.1-0.6.5, the pose AUCs recomputed on each of 2000 resamplings of the 44 pairs (`bench paired`)."),
     "multiview_paired_sobelnet": Table(_paired_rows("paired_multiview_sobelnet", "0.6.6's SobelNet", _LOC_RUNS),
                                        _MULTIVIEW_PAIRED_COLS, precision_col=False,
-                                       note="The default's multi-view result (the table above) minus 0.6.6's "
+                                       note="0.6.7's default's multi-view result (`multiview_067`) minus 0.6.6's "
                                             "default (the same DesNet), as above."),
+    "multiview_paired_desnet_0610": Table(_paired_rows("paired_multiview_0610", "0.6.8's default", _FT0610_RUNS),
+                                          _MULTIVIEW_PAIRED_COLS, precision_col=False,
+                                          note="The default's multi-view result (`multiview`: 0.6.10's DesNet) "
+                                               "minus 0.6.8's default (`multiview_068`: 0.6.6's DesNet, the same "
+                                               "SobelNet), as above."),
     "scale_mnn_validation": _scale_mnn_table("val_homography{peers}", "val_scale_mnn{peers}"),
     "scale_mnn_test": _scale_mnn_table("test_homography{peers}", "test_scale_mnn{peers}"),
     "zoom_validation": _zoom_table("val_homography{peers}"),
@@ -873,8 +928,9 @@ TABLES: dict[str, Table] = {
              "run). The rows with their own speed run use `--weights` folders of the runs in docs/training.md, or "
              "`--image-scales`; the thread policy of `realtime=True` in every row. The two `--weights` rows ran "
              "in 0.6.1 at one scale and score_ratio 0.001 (their run folders were not kept). The default, "
-             "one-scale and coarser-scale rows run 0.6.7's networks (the localisation fine-tuned SobelNet, 0.6.6's "
-             "cross-level DesNet) at `lite`'s score_ratio of 0.6.7, 0.005; the other `lite` rows ran before them, "
+             "one-scale and coarser-scale rows run 0.6.7's localisation fine-tuned SobelNet and 0.6.10's DesNet (the "
+             "cross-level circle loss at `gamma = 16`; the networks' architecture, so their time, is 0.6.6's) at "
+             "`lite`'s score_ratio of 0.6.7, 0.005; the other `lite` rows ran before them, "
              "at 0.01 (each source line names its score_ratio and the default's image_scales)."),
     "scale_sets": _scale_set_table(
         _SCALE_SETS, "_scales_", "the `lite` networks of 0.6.1-0.6.5 in every row (the scale sets were chosen "
