@@ -173,6 +173,8 @@ def test_the_0_6_10_desnet_fine_tunes_ship_only_by_their_rules():
     and paired against 0.6.8's default, and what each rule in shipped.json records as shipped is what the rule gives
     from the committed paired file: the candidate's paired mean of MMA@1, MMA@3 and H@3 above 0 (range's lower end)
     and at least the control's at step 3000, the higher mean if both qualify."""
+    import hashlib
+    import importlib.resources
     import json
 
     from kornia_sobelnet.weights import load_weights
@@ -201,6 +203,8 @@ def test_the_0_6_10_desnet_fine_tunes_ship_only_by_their_rules():
     step = load_weights("desnet_lite")["step"]
     if winners:
         assert step == int(winners[0].rsplit("_", 1)[1])
+        packaged = importlib.resources.files("kornia_sobelnet").joinpath("weights", "desnet_lite.pth")
+        assert hashlib.sha256(packaged.read_bytes()).hexdigest() == rules[2]["shipped_sha256"]  # that very file
     else:  # the DesNet of 0.6.6 stays: the step of its own run
         assert step == int(shipped["desnet_lite_ft_runs"]["shipped"].rsplit("_", 1)[1])
 
@@ -209,8 +213,8 @@ def test_the_0_6_10_desnet_fine_tunes_ship_only_by_their_rules():
 def test_shipped_weights_never_trained_on_a_validation_photo():
     """The committed training-file lists of the shipped runs (the `fast` DesNet's, the default's DesNet fine-tunes
     ``ftC`` and ``ftH``: one file, as shipped.json records, and the list it names for the SobelNet's localisation
-    fine-tune: the same file) against the
-    collection's held-out split: each is the whole training split, disjoint from the held-out photos."""
+    fine-tune: the same file) against the collection's held-out split: each is the whole training split, disjoint
+    from the held-out photos."""
     import json
 
     from kornia_sobelnet.data.dataset import list_images
