@@ -546,12 +546,15 @@ _FT_RUNS = {"ftA": ("scale change 0.5-2.0", "`data.transform.scale=[0.5,2.0]`"),
             "ftC": ("scale change 0.5-2.0 + the cross-level circle loss", "`model.cross_level=0.6667`")}
 
 
-def _run_snapshot_rows(root: Path, start: Row, shipped_key: str, runs: dict[str, str],
+def _run_snapshot_rows(root: Path, start: Row, shipped_key: str | tuple[str, ...], runs: dict[str, str],
                        baselines: tuple[Row, ...] | None = None) -> tuple[Row, ...]:
     """``start``, then the snapshots of each fine-tuning run of ``runs`` (name -> its description), found as
-    ``docs/results/val_lite_<run>_<step>.json``; the one shipped.json's ``<shipped_key>.shipped`` names
-    (``"<run>_<step>"``) in bold; then ``baselines`` (default :data:`_SNAPSHOT_BASELINES`)."""
-    shipped = _shipped(root).get(shipped_key, {}).get("shipped")  # None: none shipped
+    ``docs/results/val_lite_<run>_<step>.json``; the one shipped.json names (``"<run>_<step>"``, the first of
+    ``<key>.shipped`` and ``<key>.continuation.shipped`` over the ``shipped_key`` entries) in bold; then
+    ``baselines`` (default :data:`_SNAPSHOT_BASELINES`)."""
+    entries = [_shipped(root).get(key, {}) for key in ((shipped_key,) if isinstance(shipped_key, str) else shipped_key)]
+    shipped = next((rule["shipped"] for entry in entries for rule in (entry, entry.get("continuation", {}))
+                    if rule.get("shipped")), None)  # None: none shipped
 
     def label(run: str, st: int) -> str:
         text = f"{runs[run]}, step +{st}"
@@ -618,9 +621,13 @@ def _lite_finetune_068_rows(root: Path) -> tuple[Row, ...]:
     ``val_lite_ftE_<step>``: the control at the shipped ratio)."""
     start = Row("0.6.8's default: `desnet_lite.pth` of 0.6.6 (`cross_level=0.6667`), the start of both runs",
                 "val_homography_068", "sobelnet")
-    untrained = Row("untrained (both networks random, seed 0)", "val_homography_068", "sobelnet-random")
-    return _run_snapshot_rows(root, start, "desnet_lite_ft_068_runs", _FT068_RUNS,
-                              (untrained,) + _SNAPSHOT_BASELINES[1:])
+    return _run_snapshot_rows(root, start, "desnet_lite_ft_068_runs", _FT068_RUNS, _BASELINES_068)
+
+
+#: the baselines under a snapshot table at 0.6.8's settings: the untrained networks of that run, then the paper's
+#: networks and RootSIFT (:data:`_SNAPSHOT_BASELINES`)
+_BASELINES_068 = (Row("untrained (both networks random, seed 0)", "val_homography_068", "sobelnet-random"),
+                  *_SNAPSHOT_BASELINES[1:])
 
 
 #: the fine-tunes of the ``lite`` DesNet of 0.6.10: name -> what it changes against ``ftD`` (0.6.9, the paper's
@@ -634,33 +641,13 @@ _FT0610_RUNS = {"ftD": "the control: the paper's circle loss (0.6.9's `ftD`)",
 _FT0610_RULES = ("desnet_lite_gamma_runs", "desnet_lite_close_negatives_runs")
 
 
-def _ft0610_shipped(root: Path) -> str | None:
-    """The ``<run>_<step>`` one of the 0.6.10 rules shipped (None: none did)."""
-    shipped = _shipped(root)
-    for key in _FT0610_RULES:
-        entry = shipped.get(key, {})
-        for rule in (entry, entry.get("continuation", {})):
-            if rule.get("shipped"):
-                return rule["shipped"]
-    return None
-
-
 def _lite_finetune_0610_rows(root: Path) -> tuple[Row, ...]:
     """0.6.8's default (``val_homography_068``), then the snapshots of the control (``val_lite_ftD_<step>``) and of
     the 0.6.10 runs (``val_lite_<ftH|ftI|ftJ|ftK>_<step>``), all from 0.6.6's DesNet with ``ftD``'s command
     otherwise; the snapshot a rule shipped in bold."""
     start = Row("0.6.8's default: `desnet_lite.pth` of 0.6.6, the start of every run", "val_homography_068",
                 "sobelnet")
-    untrained = Row("untrained (both networks random, seed 0)", "val_homography_068", "sobelnet-random")
-    shipped = _ft0610_shipped(root)
-
-    def label(run: str, st: int) -> str:
-        text = f"{_FT0610_RUNS[run]}, step +{st}"
-        return f"**{text} (shipped)**" if shipped == f"{run}_{st}" else text
-
-    return (start,) + tuple(Row(label(run, st), f"val_lite_{run}_{st}", "sobelnet")
-                            for run in _FT0610_RUNS for st in _steps(root, f"val_lite_{run}_")) + (
-        (untrained,) + _SNAPSHOT_BASELINES[1:])
+    return _run_snapshot_rows(root, start, _FT0610_RULES, _FT0610_RUNS, _BASELINES_068)
 
 
 def _at_default_0_6_8(rules: str) -> str:
