@@ -107,19 +107,19 @@ def test_shipped_fast_desnet_is_the_recorded_snapshot():
 
 
 def test_shipped_lite_desnet_is_the_recorded_fine_tune_snapshot():
-    """shipped.json names the fine-tune snapshot of the default's DesNet (``<run>_<step>``: since 0.6.10 ``ftH`` step
-    6000, the circle loss at gamma 16, continued from 0.6.6's ``ftC`` step 6000); the packaged file is that step,
-    and that snapshot was measured on validation and compared pair by pair with 0.6.8's default (bench paired); the
-    file it started from passed its own rule in 0.6.6 (MMA@3 above its start)."""
+    """shipped.json names the fine-tune snapshot of the default's DesNet (``<run>_<step>``: since 0.6.11 ``ftH`` step
+    12000, the circle loss at gamma 16 resumed past 0.6.10's step 6000, which continued 0.6.6's ``ftC`` step 6000);
+    the packaged file is that step, and that snapshot was measured on validation and compared pair by pair with
+    0.6.10's default (bench paired); the file it started from passed its own rule in 0.6.6 (MMA@3 above its start)."""
     import json
 
     from kornia_sobelnet.weights import load_weights
 
     shipped = json.loads((RESULTS / "shipped.json").read_text())
-    run, step = shipped["desnet_lite_gamma_runs"]["continuation"]["shipped"].rsplit("_", 1)
+    run, step = shipped["desnet_lite_long_runs"]["shipped"].rsplit("_", 1)
     assert load_weights("desnet_lite")["step"] == int(step)
-    assert (RESULTS / f"val_lite_{run}_{step}.json").is_file()
-    paired = json.loads((RESULTS / "paired_lite_ft_0610.json").read_text())["summary"]
+    assert (RESULTS / f"val_long_{run}_{step}.json").is_file()
+    paired = json.loads((RESULTS / "paired_lite_long_0611.json").read_text())["summary"]
     assert paired[f"{run}_{step}"]["all"]["mean3"]["lo"] > 0  # the shipping rule's test
     start = shipped["desnet_lite_ft_runs"]["shipped"]  # 0.6.6's file, the warm start of every 0.6.9-0.6.10 run
     assert json.loads((RESULTS / "paired_lite_ft.json").read_text())["summary"][start]["all"]["mma3"]["lo"] > 0
@@ -200,6 +200,8 @@ def test_the_0_6_10_desnet_fine_tunes_ship_only_by_their_rules():
         assert rule["shipped"] == pick([f"{r}_{last}" for r in rule["runs"]])
         winners += [rule["shipped"]] if rule["shipped"] else []
     assert len(winners) <= 1
+    if shipped["desnet_lite_long_runs"]["shipped"]:  # a later rule replaced it (0.6.11: the same run, resumed)
+        return
     step = load_weights("desnet_lite")["step"]
     if winners:
         assert step == int(winners[0].rsplit("_", 1)[1])
@@ -207,6 +209,38 @@ def test_the_0_6_10_desnet_fine_tunes_ship_only_by_their_rules():
         assert hashlib.sha256(packaged.read_bytes()).hexdigest() == rules[2]["shipped_sha256"]  # that very file
     else:  # the DesNet of 0.6.6 stays: the step of its own run
         assert step == int(shipped["desnet_lite_ft_runs"]["shipped"].rsplit("_", 1)[1])
+
+
+def test_the_0_6_11_longer_desnet_schedules_ship_only_by_their_rule():
+    """The longer gamma-16 schedules of 0.6.11 (``ftH`` resumed to step 12000, ``ftL`` warm-started from 0.6.10's
+    DesNet with a cosine-annealed learning rate): every planned snapshot was measured and paired against 0.6.10's
+    default, and what shipped.json records as shipped is what the rule gives from the committed paired file: the
+    candidate's paired mean of MMA@1, MMA@3 and H@3 above 0 (range's lower end), the higher mean if both qualify;
+    the packaged DesNet is that very snapshot (sha256), or 0.6.10's file if none qualifies."""
+    import hashlib
+    import importlib.resources
+    import json
+
+    from kornia_sobelnet.weights import load_weights
+
+    shipped = json.loads((RESULTS / "shipped.json").read_text())
+    rule = shipped["desnet_lite_long_runs"]
+    paired = json.loads((RESULTS / "paired_lite_long_0611.json").read_text())["summary"]
+    planned = [f"{r}_{s}" for r in rule["runs"] for s in rule["steps"][r]]
+    assert sorted(paired) == sorted(planned)  # every planned snapshot measured, nothing else
+    for name in planned:
+        assert (RESULTS / f"val_long_{name}.json").is_file()
+    candidates = {f"{r}_{max(rule['steps'][r])}": paired[f"{r}_{max(rule['steps'][r])}"]["all"]["mean3"]
+                  for r in rule["runs"]}
+    ok = {c: m["mean"] for c, m in candidates.items() if m["lo"] > 0}
+    assert rule["shipped"] == (max(ok, key=ok.get) if ok else None)
+    packaged = importlib.resources.files("kornia_sobelnet").joinpath("weights", "desnet_lite.pth")
+    digest = hashlib.sha256(packaged.read_bytes()).hexdigest()
+    if rule["shipped"]:
+        assert load_weights("desnet_lite")["step"] == int(rule["shipped"].rsplit("_", 1)[1])
+        assert digest == rule["shipped_sha256"]
+    else:
+        assert digest == shipped["desnet_lite_gamma_runs"]["continuation"]["shipped_sha256"]
 
 
 @pytest.mark.skipif(not SHARED_TRAIN.is_dir(), reason="../shared/data/train is not here")
@@ -222,8 +256,8 @@ def test_shipped_weights_never_trained_on_a_validation_photo():
 
     shipped = json.loads((RESULTS / "shipped.json").read_text())
     sobelnet_list = shipped["sobelnet_lite_run"]["train_files"].split()[0]
-    assert shipped["desnet_lite_gamma_runs"]["continuation"]["train_files"].split()[0] == \
-        "docs/results/desnet_lite_ftC_train_files.txt"
+    for record in (shipped["desnet_lite_gamma_runs"]["continuation"], shipped["desnet_lite_long_runs"]):
+        assert record["train_files"].split()[0] == "docs/results/desnet_lite_ftC_train_files.txt"
     lists = {RESULTS / "desnet_fast_train_files.txt", RESULTS / "desnet_lite_ftC_train_files.txt",
              RESULTS.parents[1] / sobelnet_list}
     train, held = split_files(list_images(SHARED_TRAIN), SHARED_TRAIN, 0.05)
@@ -252,23 +286,27 @@ def test_lite_score_ratio_is_what_its_rule_picks():
     assert shipped["sobelnet"] == CONFIG_SCORE_RATIO["lite"]  # the default's result files ran at it
 
 
-def test_default_image_scales_are_what_their_rule_picks():
-    """The default's image scales are the rule's pick from the committed re-check of 0.6.8 (docs/results.md, "The
-    default's image scales"): the highest mean of MMA@1, MMA@3 and H@3 among the sets whose p50 and p90 are at most
-    0.5x SIFT's at 640x480 and 1280x960 in both speed runs."""
+def test_default_image_scales_are_what_their_rules_pick():
+    """The default's image scales are the rules' pick from the committed re-checks (docs/results.md, "The default's
+    image scales"). 0.6.8's: the highest mean of MMA@1, MMA@3 and H@3 among the sets whose p50 and p90 are at most
+    0.5x SIFT's at 640x480 and 1280x960 in both speed runs. 0.6.11's, with its DesNet: exactly the sets that held the
+    budget in 0.6.8's runs, each measured on validation at the set it names, and the highest mean among them."""
     import json
 
-    from kornia_sobelnet.bench.report import _SCALE_SETS_068, _lookup
+    from kornia_sobelnet.bench.report import _SCALE_SETS_068, _SCALE_SETS_0611, _lookup
     from kornia_sobelnet.feature import default_image_scales
 
     def load(name):
         return json.loads((RESULTS / f"{name}.json").read_text())
 
+    def mean3(source, method):
+        s = load(source)["summary"][method]["all"]
+        return (s["mma1"] + s["mma3"] + s["h3"]) / 3
+
     held, means = {}, {}
     for _, source, method, tag in _SCALE_SETS_068:
         scales = tuple(float(s) for s in tag.split("_"))
-        s = load(source)["summary"][method]["all"]
-        means[scales] = (s["mma1"] + s["mma3"] + s["h3"]) / 3
+        means[scales] = mean3(source, method)
         ratios = []
         for run in ("a", "b"):
             speed = load(f"speed_scales068_{tag}_{run}")
@@ -280,3 +318,11 @@ def test_default_image_scales_are_what_their_rule_picks():
     assert len(means) == 12 and any(held.values()) and not all(held.values())  # the rule had something to choose
     passing = {s: m for s, m in means.items() if held[s]}
     assert max(passing, key=passing.get) == default_image_scales()
+
+    rechecked = {}
+    for _, source, method, tag in _SCALE_SETS_0611:
+        assert load(source)["meta"]["image_scales"][method] == tag.replace("_", ",")
+        rechecked[tuple(float(s) for s in tag.split("_"))] = mean3(source, method)
+    assert sorted(rechecked) == sorted(s for s, ok in held.items() if ok)  # the candidates the rule named
+    chosen = json.loads((RESULTS / "shipped.json").read_text())["image_scales_0611"]["chosen"]
+    assert max(rechecked, key=rechecked.get) == default_image_scales() == tuple(float(s) for s in chosen.split(","))

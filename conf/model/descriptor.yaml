@@ -29,7 +29,7 @@ cross_level: null             # null (paper) | ratio of the feature's two image 
                               # the circle loss on both views at both levels, the other level's points as negatives
 loss:
   m: 0.1                      # circle loss margin (paper)
-  gamma: 1.0                  # circle loss scale (paper); the shipped lite DesNet's last 6000 steps ran at 16
+  gamma: 1.0                  # circle loss scale (paper); the shipped lite DesNet's last 12000 steps ran at 16
                               # (model.loss.gamma=16, docs/training.md "Harder negatives for the lite DesNet")
 val:
   num_features: 512

@@ -456,6 +456,13 @@ _SCALE_SETS_068 = tuple(_scale_set_068(*row) for row in (
     ("0.84_0.5", "the default since 0.6.8"), ("0.8_0.6",), ("0.84_0.6",), ("0.9_0.6",), ("1_0.5",), ("0.6_0.4",),
     ("0.75_0.5_0.35",), ("1_0.7071", "`sobelnet-ms`", "val_homography_067", "sobelnet-ms")))
 
+#: 0.6.11's re-check of the sets that held the budget in 0.6.8's speed runs, with 0.6.11's DesNet (the
+#: ``scale_sets_0611`` table; rule: docs/results/shipped.json ``image_scales_0611.rule``): validation
+#: ``val_scales0611_<tag>``, the speed runs of 0.6.8 (``speed_scales068_<tag>_<a|b>``: the same architecture)
+_SCALE_SETS_0611 = tuple(_scale_set_068(tag, note, f"val_scales0611_{tag}") for tag, note in (
+    ("1", "the default to 0.6.3"), ("0.6_0.4", ""), ("0.7071_0.5", ""), ("0.75_0.5", "the default of 0.6.4-0.6.7"),
+    ("0.8_0.5", ""), ("0.84_0.5", "the default since 0.6.8")))
+
 #: the columns of the scale-set tables: accuracy, then x SIFT p50 / p90 of both speed runs at both sizes
 _SCALE_SET_COLS = (Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
                    Col("viewpoint MMA@3", "mma3", split="v"), Col("kpts", "kpts"),
@@ -547,9 +554,9 @@ _FT_RUNS = {"ftA": ("scale change 0.5-2.0", "`data.transform.scale=[0.5,2.0]`"),
 
 
 def _run_snapshot_rows(root: Path, start: Row, shipped_key: str | tuple[str, ...], runs: dict[str, str],
-                       baselines: tuple[Row, ...] | None = None) -> tuple[Row, ...]:
+                       baselines: tuple[Row, ...] | None = None, prefix: str = "val_lite_") -> tuple[Row, ...]:
     """``start``, then the snapshots of each fine-tuning run of ``runs`` (name -> its description), found as
-    ``docs/results/val_lite_<run>_<step>.json``; the one shipped.json names (``"<run>_<step>"``, the first of
+    ``docs/results/<prefix><run>_<step>.json``; the one shipped.json names (``"<run>_<step>"``, the first of
     ``<key>.shipped`` and ``<key>.continuation.shipped`` over the ``shipped_key`` entries) in bold; then
     ``baselines`` (default :data:`_SNAPSHOT_BASELINES`)."""
     entries = [_shipped(root).get(key, {}) for key in ((shipped_key,) if isinstance(shipped_key, str) else shipped_key)]
@@ -560,17 +567,23 @@ def _run_snapshot_rows(root: Path, start: Row, shipped_key: str | tuple[str, ...
         text = f"{runs[run]}, step +{st}"
         return f"**{text} (shipped)**" if shipped == f"{run}_{st}" else text
 
-    return (start,) + tuple(Row(label(run, st), f"val_lite_{run}_{st}", "sobelnet")
-                            for run in runs for st in _steps(root, f"val_lite_{run}_")) + (
+    return (start,) + tuple(Row(label(run, st), f"{prefix}{run}_{st}", "sobelnet")
+                            for run in runs for st in _steps(root, f"{prefix}{run}_")) + (
         _SNAPSHOT_BASELINES if baselines is None else baselines)
 
 
 _BASELINES_NOTE = ("The last three rows, the same protocol: the untrained networks, the `paper` configuration and "
                    "RootSIFT.")
-#: the baselines under a snapshot table: the untrained network, the paper's networks and recipe, RootSIFT (validation)
-_SNAPSHOT_BASELINES = (Row("untrained (both networks random, seed 0)", "val_homography_066", "sobelnet-random"),
-                       Row("`paper` configuration", "val_homography_peers", "sobelnet-paper", peer=True),
-                       Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True))
+def _baselines(untrained: str) -> tuple[Row, ...]:
+    """The baselines under a validation table: the untrained networks (``sobelnet-random`` of the result file
+    ``untrained``, the run of the table's own settings), the paper's networks and recipe, RootSIFT."""
+    return (Row("untrained (both networks random, seed 0)", untrained, "sobelnet-random"),
+            Row("`paper` configuration", "val_homography_peers", "sobelnet-paper", peer=True),
+            Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True))
+
+
+#: the baselines under a snapshot table at 0.6.4-0.6.6's settings
+_SNAPSHOT_BASELINES = _baselines("val_homography_066")
 
 
 def _lite_finetune_rows(root: Path) -> tuple[Row, ...]:
@@ -624,10 +637,8 @@ def _lite_finetune_068_rows(root: Path) -> tuple[Row, ...]:
     return _run_snapshot_rows(root, start, "desnet_lite_ft_068_runs", _FT068_RUNS, _BASELINES_068)
 
 
-#: the baselines under a snapshot table at 0.6.8's settings: the untrained networks of that run, then the paper's
-#: networks and RootSIFT (:data:`_SNAPSHOT_BASELINES`)
-_BASELINES_068 = (Row("untrained (both networks random, seed 0)", "val_homography_068", "sobelnet-random"),
-                  *_SNAPSHOT_BASELINES[1:])
+#: the baselines under a snapshot table at 0.6.8's settings (the untrained networks of that run)
+_BASELINES_068 = _baselines("val_homography_068")
 
 
 #: the fine-tunes of the ``lite`` DesNet of 0.6.10: name -> what it changes against ``ftD`` (0.6.9, the paper's
@@ -648,6 +659,23 @@ def _lite_finetune_0610_rows(root: Path) -> tuple[Row, ...]:
     start = Row("0.6.8's default: `desnet_lite.pth` of 0.6.6, the start of every run", "val_homography_068",
                 "sobelnet")
     return _run_snapshot_rows(root, start, _FT0610_RULES, _FT0610_RUNS, _BASELINES_068)
+
+
+#: the longer ``gamma = 16`` schedules of the ``lite`` DesNet (0.6.11): name -> what it runs
+_FT0611_RUNS = {"ftH": "`ftH` resumed past its step 6000 (the same command, the constant learning rate)",
+                "ftL": "warm start from 0.6.10's DesNet, a fresh data stream (`seed=3`), the learning rate "
+                       "annealed by a cosine over 6000 steps"}
+#: the baselines under the 0.6.11 snapshot table (the untrained networks of 0.6.10's default run)
+_BASELINES_0610 = _baselines("val_homography_0610")
+
+
+def _lite_long_0611_rows(root: Path) -> tuple[Row, ...]:
+    """0.6.10's default (``val_homography_0610``: ``ftH`` step 6000), then the snapshots of the two longer
+    schedules (``docs/results/val_long_<ftH|ftL>_<step>.json``: ``ftH``'s steps counted from its start,
+    ``ftL``'s from its warm start); the snapshot the rule shipped in bold."""
+    start = Row("0.6.10's default: `desnet_lite.pth` of 0.6.10 (`ftH` step 6000), the start of both runs",
+                "val_homography_0610", "sobelnet")
+    return _run_snapshot_rows(root, start, "desnet_lite_long_runs", _FT0611_RUNS, _BASELINES_0610, "val_long_")
 
 
 def _at_default_0_6_8(rules: str) -> str:
@@ -846,8 +874,11 @@ TABLES: dict[str, Table] = {
             "sobelnet"),
         Row("harder negatives: the DesNet's points 3 px apart, step +3000 (0.6.10, dropped)", "val_lite_ftJ_3000",
             "sobelnet"),
-        Row("**the default** (0.6.10): the DesNet's circle loss at `gamma = 16`, step +6000 (shipped)",
-            "val_homography", "sobelnet"),
+        Row("the DesNet's circle loss at `gamma = 16`, step +6000 (0.6.10, shipped)", "val_homography_0610",
+            "sobelnet"),
+        Row("a cosine-annealed learning rate from 0.6.10's DesNet, step +6000 (0.6.11, dropped)", "val_long_ftL_6000",
+            "sobelnet"),
+        Row("**the default** (0.6.11): the same run resumed, step +12000 (shipped)", "val_homography", "sobelnet"),
         Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True),
         Row("ALIKED-t16", "val_homography_peers", "aliked-t16", peer=True)),
         (Col("%Rep@3", "rep"), Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
@@ -870,6 +901,11 @@ TABLES: dict[str, Table] = {
     "lite_finetune_0610": Table(_lite_finetune_0610_rows, _SNAPSHOT_COLS, note=_at_default_0_6_8("the rules")),
     "lite_finetune_0610_paired": Table(_paired_rows("paired_lite_ft_0610", "0.6.8's default", _FT0610_RUNS),
                                        _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
+    "lite_long_0611": Table(_lite_long_0611_rows, _SNAPSHOT_COLS,
+                            note=_at_default_0_6_8("the rule") + " `ftH`'s steps count from 0.6.6's DesNet (its "
+                                 "start), `ftL`'s from 0.6.10's."),
+    "lite_long_0611_paired": Table(_paired_rows("paired_lite_long_0611", "0.6.10's default", _FT0611_RUNS),
+                                   _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
     "multiview_paired": Table(_paired_rows("paired_multiview", "0.6.5's DesNet"), _MULTIVIEW_PAIRED_COLS,
                               precision_col=False,
         note="0.6.6's default (its DesNet, 0.6.0-0.6.6's SobelNet) minus the same run with the `desnet_lite.pth` of "
@@ -880,9 +916,14 @@ TABLES: dict[str, Table] = {
                                             "default (the same DesNet), as above."),
     "multiview_paired_desnet_0610": Table(_paired_rows("paired_multiview_0610", "0.6.8's default", _FT0610_RUNS),
                                           _MULTIVIEW_PAIRED_COLS, precision_col=False,
-                                          note="The default's multi-view result (`multiview`: 0.6.10's DesNet) "
-                                               "minus 0.6.8's default (`multiview_068`: 0.6.6's DesNet, the same "
+                                          note="0.6.10's default's multi-view result (`multiview_0610`) minus "
+                                               "0.6.8's default (`multiview_068`: 0.6.6's DesNet, the same "
                                                "SobelNet), as above."),
+    "multiview_paired_desnet_0611": Table(_paired_rows("paired_multiview_0611", "0.6.10's default", _FT0611_RUNS),
+                                          _MULTIVIEW_PAIRED_COLS, precision_col=False,
+                                          note="The default's multi-view result (`multiview`: 0.6.11's DesNet) "
+                                               "minus 0.6.10's default (`multiview_0610`: the same SobelNet), as "
+                                               "above."),
     "scale_mnn_validation": _scale_mnn_table("val_homography{peers}", "val_scale_mnn{peers}"),
     "scale_mnn_test": _scale_mnn_table("test_homography{peers}", "test_scale_mnn{peers}"),
     "zoom_validation": _zoom_table("val_homography{peers}"),
@@ -915,8 +956,9 @@ TABLES: dict[str, Table] = {
              "run). The rows with their own speed run use `--weights` folders of the runs in docs/training.md, or "
              "`--image-scales`; the thread policy of `realtime=True` in every row. The two `--weights` rows ran "
              "in 0.6.1 at one scale and score_ratio 0.001 (their run folders were not kept). The default, "
-             "one-scale and coarser-scale rows run 0.6.7's localisation fine-tuned SobelNet and 0.6.10's DesNet (the "
-             "cross-level circle loss at `gamma = 16`; the networks' architecture, so their time, is 0.6.6's) at "
+             "one-scale and coarser-scale rows run 0.6.7's localisation fine-tuned SobelNet and 0.6.11's DesNet (the "
+             "cross-level circle loss at `gamma = 16`, 12000 steps; the networks' architecture, so their time, is "
+             "0.6.6's) at "
              "`lite`'s score_ratio of 0.6.7, 0.005; the other `lite` rows ran before them, "
              "at 0.01 (each source line names its score_ratio and the default's image_scales)."),
     "scale_sets": _scale_set_table(
@@ -930,8 +972,15 @@ TABLES: dict[str, Table] = {
         "per set (a: every set in turn, then b). The baselines on the same validation protocol: the untrained "
         "networks at the default's scales, the `paper` configuration and RootSIFT (their times: \"Speed\" below). "
         "The rule, written before these runs (docs/results/shipped.json, `image_scales_068`), is 0.6.3's:",
-        (Row("untrained (both networks random, seed 0)", "val_homography", "sobelnet-random"),
-         *_SNAPSHOT_BASELINES[1:])),
+        _baselines("val_homography")),
+    "scale_sets_0611": _scale_set_table(
+        _SCALE_SETS_0611, "_scales068_", "0.6.7's SobelNet and 0.6.11's DesNet (`ftH` step 12000) in every set's row "
+        "at score_ratio 0.005; the speed columns are 0.6.8's two runs of the same sets (the networks' architecture, "
+        "so their time, has not changed since). The candidates are the six sets that held the budget in both of "
+        "those runs. The baselines on the same validation protocol: the untrained networks at the default's scales, "
+        "the `paper` configuration and RootSIFT. The rule, written before these runs (docs/results/shipped.json, "
+        "`image_scales_0611`), is 0.6.3's:",
+        _baselines("val_homography")),
     "scale_sets_068_paired": Table(tuple(Row(f"`({a}, 0.5)` minus `(0.75, 0.5)`", "paired_scales_068", f"{a}_0.5")
                                          for a in ("0.84", "0.8")), _PAIRED_COLS, precision_col=False,
                                    note="The two sets of the table above that hold the budget with the means nearest "
