@@ -216,7 +216,10 @@ def test_the_0_6_11_longer_desnet_schedules_ship_only_by_their_rule():
     DesNet with a cosine-annealed learning rate): every planned snapshot was measured and paired against 0.6.10's
     default, and what shipped.json records as shipped is what the rule gives from the committed paired file: the
     candidate's paired mean of MMA@1, MMA@3 and H@3 above 0 (range's lower end), the higher mean if both qualify;
-    the packaged DesNet is that very snapshot (sha256), or 0.6.10's file if none qualifies."""
+    the packaged DesNet is that very snapshot (sha256), or 0.6.10's file if none qualifies. The continuation of
+    ``ftH`` past step 12000: its resumed run was lost after its curve point (step 13500, measured) and before its
+    candidate, so it shipped nothing; the warm start that replaced it (``ftH2``, steps counted on from 12000) is
+    decided by the same criterion against 0.6.11's default, its last snapshot the one candidate."""
     import hashlib
     import importlib.resources
     import json
@@ -234,9 +237,25 @@ def test_the_0_6_11_longer_desnet_schedules_ship_only_by_their_rule():
                   for r in rule["runs"]}
     ok = {c: m["mean"] for c, m in candidates.items() if m["lo"] > 0}
     assert rule["shipped"] == (max(ok, key=ok.get) if ok else None)
+    # ftH's continuation past step 12000: the resumed run reached its curve point only, so nothing of it shipped
+    cont = rule["continuation"]
+    first, last = (f"{cont['run']}_{st}" for st in cont["steps"])
+    assert (RESULTS / f"val_long_{first}.json").is_file() and not (RESULTS / f"val_long_{last}.json").exists()
+    assert cont["shipped"] is None
+    # ... and the warm start that replaced it: its own paired file against 0.6.11's default, one candidate
+    repl = cont["replacement"]
+    later = json.loads((RESULTS / "paired_lite_long_0611_continuation.json").read_text())["summary"]
+    assert sorted(later) == sorted(f"{repl['run']}_{st}" for st in repl["steps"])
+    for name in later:
+        assert (RESULTS / f"val_long_{name}.json").is_file()
+    cand = f"{repl['run']}_{max(repl['steps'])}"
+    assert repl["shipped"] == (cand if later[cand]["all"]["mean3"]["lo"] > 0 else None)
     packaged = importlib.resources.files("kornia_sobelnet").joinpath("weights", "desnet_lite.pth")
     digest = hashlib.sha256(packaged.read_bytes()).hexdigest()
-    if rule["shipped"]:
+    if repl["shipped"]:  # its own run's step: counted from the warm start at 12000
+        assert load_weights("desnet_lite")["step"] == int(repl["shipped"].rsplit("_", 1)[1]) - 12000
+        assert digest == repl["shipped_sha256"]
+    elif rule["shipped"]:
         assert load_weights("desnet_lite")["step"] == int(rule["shipped"].rsplit("_", 1)[1])
         assert digest == rule["shipped_sha256"]
     else:

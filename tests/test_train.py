@@ -180,19 +180,24 @@ def _step(path: Path) -> int:
     return torch.load(path, map_location="cpu", weights_only=False)["global_step"]
 
 
-@pytest.mark.parametrize("first, second, end", [(5, 10, 10), (20, 30, 24)])
-def test_resume_after_max_steps_mid_epoch(tmp_path, first, second, end):
+@pytest.mark.parametrize("first, second, end, epochs", [(5, 10, 10, (3, 3)), (20, 30, 24, (3, 3)),
+                                                        (8, 24, 24, (3, 3)), (8, 16, 16, (1, 2))])
+def test_resume_after_max_steps_mid_epoch(tmp_path, first, second, end, epochs):
     """The default schedule has 8 steps per epoch and 3 epochs: a run cut by max_steps mid-epoch, started again
-    with a larger max_steps, finishes that epoch and goes on (20 then 30 ends at 24, the 3 epochs' end)."""
+    with a larger max_steps, finishes that epoch and goes on (20 then 30 ends at 24, the 3 epochs' end). Cut on an
+    epoch's last batch (8), the resumed run starts the next epoch: no epoch is run empty, skipped by the data
+    stream or charged to max_epochs (8 then 24 ends at 24; 8 with max_epochs=1 then 16 with max_epochs=2 ends at
+    16). The data stream's epoch in the last checkpoint is the one of its last step."""
     common = ["stage=detector", "data.crop=[64,96]", "data.val_pairs=2", "trainer.enable_progress_bar=false"]
     run = [sys.executable, str(REPO / "train.py"), f"paths.output_dir={tmp_path}", *common]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    for steps in (first, second):
-        res = subprocess.run([*run, f"trainer.max_steps={steps}"], cwd=tmp_path, env=env, capture_output=True,
-                             text=True, timeout=600)
+    for steps, max_epochs in zip((first, second), epochs):
+        res = subprocess.run([*run, f"trainer.max_steps={steps}", f"trainer.max_epochs={max_epochs}"], cwd=tmp_path,
+                             env=env, capture_output=True, text=True, timeout=600)
         assert res.returncode == 0, res.stderr[-2000:]
     ckpt = torch.load(tmp_path / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
     assert ckpt["global_step"] == end
+    assert ckpt["PairDataModule"]["train_sampler"]["epoch"] == (end - 1) // 8
     if end % 8:  # stopped mid-epoch again: that epoch holds end % 8 batches (epoch 0 was finished first)
         assert ckpt["epoch"] == end // 8
         assert ckpt["loops"]["fit_loop"]["epoch_loop.batch_progress"]["current"]["ready"] == end % 8

@@ -553,14 +553,25 @@ _FT_RUNS = {"ftA": ("scale change 0.5-2.0", "`data.transform.scale=[0.5,2.0]`"),
             "ftC": ("scale change 0.5-2.0 + the cross-level circle loss", "`model.cross_level=0.6667`")}
 
 
+def _rule_records(entry: dict) -> list[dict]:
+    """A shipped.json rule entry and the rules nested in it (its ``continuation``, that one's ``replacement``...),
+    outermost first."""
+    out = [entry]
+    for key in ("continuation", "replacement"):
+        if isinstance(out[-1].get(key), dict):
+            out.append(out[-1][key])
+    return out
+
+
 def _run_snapshot_rows(root: Path, start: Row, shipped_key: str | tuple[str, ...], runs: dict[str, str],
-                       baselines: tuple[Row, ...] | None = None, prefix: str = "val_lite_") -> tuple[Row, ...]:
+                       baselines: tuple[Row, ...] | None = None, prefix: str = "val_lite_",
+                       steps: dict[str, list[int]] | None = None) -> tuple[Row, ...]:
     """``start``, then the snapshots of each fine-tuning run of ``runs`` (name -> its description), found as
-    ``docs/results/<prefix><run>_<step>.json``; the one shipped.json names (``"<run>_<step>"``, the first of
-    ``<key>.shipped`` and ``<key>.continuation.shipped`` over the ``shipped_key`` entries) in bold; then
-    ``baselines`` (default :data:`_SNAPSHOT_BASELINES`)."""
+    ``docs/results/<prefix><run>_<step>.json`` (only the steps ``steps[run]`` where given); the one shipped.json
+    names (``"<run>_<step>"``, the first ``shipped`` of the ``shipped_key`` entries and the rules nested in them,
+    :func:`_rule_records`) in bold; then ``baselines`` (default :data:`_SNAPSHOT_BASELINES`)."""
     entries = [_shipped(root).get(key, {}) for key in ((shipped_key,) if isinstance(shipped_key, str) else shipped_key)]
-    shipped = next((rule["shipped"] for entry in entries for rule in (entry, entry.get("continuation", {}))
+    shipped = next((rule["shipped"] for entry in entries for rule in _rule_records(entry)
                     if rule.get("shipped")), None)  # None: none shipped
 
     def label(run: str, st: int) -> str:
@@ -568,7 +579,8 @@ def _run_snapshot_rows(root: Path, start: Row, shipped_key: str | tuple[str, ...
         return f"**{text} (shipped)**" if shipped == f"{run}_{st}" else text
 
     return (start,) + tuple(Row(label(run, st), f"{prefix}{run}_{st}", "sobelnet")
-                            for run in runs for st in _steps(root, f"{prefix}{run}_")) + (
+                            for run in runs for st in _steps(root, f"{prefix}{run}_")
+                            if steps is None or st in steps[run]) + (
         _SNAPSHOT_BASELINES if baselines is None else baselines)
 
 
@@ -675,7 +687,28 @@ def _lite_long_0611_rows(root: Path) -> tuple[Row, ...]:
     ``ftL``'s from its warm start); the snapshot the rule shipped in bold."""
     start = Row("0.6.10's default: `desnet_lite.pth` of 0.6.10 (`ftH` step 6000), the start of both runs",
                 "val_homography_0610", "sobelnet")
-    return _run_snapshot_rows(root, start, "desnet_lite_long_runs", _FT0611_RUNS, _BASELINES_0610, "val_long_")
+    rule = _shipped(root).get("desnet_lite_long_runs", {})
+    return _run_snapshot_rows(root, start, "desnet_lite_long_runs", _FT0611_RUNS, _BASELINES_0610, "val_long_",
+                              rule.get("steps"))
+
+
+#: ``ftH``'s continuation past step 12000 (its resumed run, lost after step 13500) and the warm start that replaced
+#: it: name -> what it runs
+_FT0611_CONT_RUNS = {"ftH": "`ftH` resumed past its step 12000 (the run lost before step 15000)",
+                     "ftH2": "warm start from 0.6.11's DesNet, a fresh data stream (`seed=4`), the constant "
+                             "learning rate"}
+
+
+def _lite_long_0611_continuation_rows(root: Path) -> tuple[Row, ...]:
+    """0.6.11's default (``val_homography``: ``ftH`` step 12000), then the snapshots of its continuation
+    (``docs/results/val_long_ftH_<step>.json`` past 12000) and of the warm start that replaced it
+    (``val_long_ftH2_<step>``, steps counted on from 12000), then the baselines of 0.6.11's default run."""
+    start = Row("0.6.11's default: `desnet_lite.pth` of 0.6.11 (`ftH` step 12000), the start", "val_homography",
+                "sobelnet")
+    cont = _shipped(root).get("desnet_lite_long_runs", {}).get("continuation", {})
+    steps = {"ftH": cont.get("steps", []), "ftH2": cont.get("replacement", {}).get("steps", [])}
+    return _run_snapshot_rows(root, start, "desnet_lite_long_runs", _FT0611_CONT_RUNS, _baselines("val_homography"),
+                              "val_long_", steps)
 
 
 def _at_default_0_6_8(rules: str) -> str:
@@ -906,6 +939,16 @@ TABLES: dict[str, Table] = {
                                  "start), `ftL`'s from 0.6.10's."),
     "lite_long_0611_paired": Table(_paired_rows("paired_lite_long_0611", "0.6.10's default", _FT0611_RUNS),
                                    _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
+    "lite_long_0611_continuation": Table(_lite_long_0611_continuation_rows, _SNAPSHOT_COLS,
+                                         note="Validation benchmark at the default's settings (`image_scales=(0.84, "
+                                              "0.5)`, 2048 keypoints, NMS 5, score_ratio 0.005), 0.6.7's "
+                                              f"`sobelnet_lite.pth` in every row. {_BASELINES_NOTE} Decided by the "
+                                              "rule and its amendment written before the runs (docs/results/"
+                                              "shipped.json). Steps count on from 0.6.11's DesNet (`ftH` step 12000)."),
+    "lite_long_0611_continuation_paired": Table(
+        _paired_rows("paired_lite_long_0611_continuation", "0.6.11's default", _FT0611_CONT_RUNS), _PAIRED_COLS,
+        precision_col=False,
+        note="Each snapshot's validation result minus 0.6.11's default (`ftH` step 12000), pair by pair, as above."),
     "multiview_paired": Table(_paired_rows("paired_multiview", "0.6.5's DesNet"), _MULTIVIEW_PAIRED_COLS,
                               precision_col=False,
         note="0.6.6's default (its DesNet, 0.6.0-0.6.6's SobelNet) minus the same run with the `desnet_lite.pth` of "

@@ -92,8 +92,8 @@ class ExportWeights(pl.Callback):
 class LastCheckpoint(ModelCheckpoint):
     r"""``<dirpath>/last.ckpt``, what a stopped run resumes from: every ``every_n_train_steps`` steps, at the end of
     every complete epoch (where Lightning's ``ModelCheckpoint(save_last=True)`` saves it), when ``trainer.max_steps``
-    stops the run mid-epoch (the resumed run then finishes that epoch first), and on SIGTERM / SIGINT after the
-    current batch (a second signal stops at once).
+    stops the run (at that batch's end: mid-epoch, the resumed run finishes that epoch first; on an epoch's last
+    batch, it starts the next one), and on SIGTERM / SIGINT after the current batch (a second signal stops at once).
 
     Written atomically (a temporary file, then a rename), so a kill during a save never leaves a corrupt
     ``last.ckpt``. (Plain ``ModelCheckpoint(save_last=True)`` saves a run cut short by ``max_steps`` only in the
@@ -154,8 +154,10 @@ class LastCheckpoint(ModelCheckpoint):
             return
         super().on_train_batch_end(trainer, pl_module, outputs, batch, batch_idx)  # every n steps
         at_max = trainer.max_steps is not None and 0 < trainer.max_steps <= step
-        if at_max and self._cut_short(trainer) and self._last_global_step_saved != step:
-            self._save_last_now(trainer)  # mid-epoch
+        if at_max and self._last_global_step_saved != step:
+            # mid-epoch, and also on an epoch's last batch: saved in the epoch-end hooks, such a state resumes by
+            # running the finished epoch's end once more and skipping the next epoch (Lightning #19617)
+            self._save_last_now(trainer)
 
     def _epoch_end_save(self, trainer: pl.Trainer) -> None:
         if not self._cut_short(trainer) and not self._should_skip_saving_checkpoint(trainer):
