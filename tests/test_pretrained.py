@@ -125,25 +125,41 @@ def test_shipped_lite_desnet_is_the_recorded_fine_tune_snapshot():
     assert json.loads((RESULTS / "paired_lite_ft.json").read_text())["summary"][start]["all"]["mma3"]["lo"] > 0
 
 
+def _loc_rule_pick(rule: dict, paired_file: str):
+    """The snapshot a localisation fine-tune rule of the lite SobelNet picks from its committed paired file (every
+    planned snapshot measured, each with its validation file): MMA@1 and MMA@3 above the start (range's lower end
+    > 0), H@3 at most 1.0 below it, then the highest mean of the three; None when none passes."""
+    import json
+
+    paired = json.loads((RESULTS / f"{paired_file}.json").read_text())["summary"]
+    assert sorted(paired) == sorted(f"{r}_{s}" for r in rule["runs"] for s in rule["steps"])  # every snapshot measured
+    for name in paired:
+        assert (RESULTS / f"val_lite_{name}.json").is_file()
+    passing = {n: d["all"] for n, d in paired.items()
+               if d["all"]["mma1"]["lo"] > 0 and d["all"]["mma3"]["lo"] > 0 and d["all"]["h3"]["mean"] >= -1.0}
+    return max(passing, key=lambda n: passing[n]["mean3"]["mean"]) if passing else None
+
+
 def test_shipped_lite_sobelnet_is_the_snapshot_its_rule_chose():
-    """shipped.json names the localisation fine-tune snapshot of the default's SobelNet; the packaged file is that
-    step, and it is what the recorded rule picks from the paired results: MMA@1 and MMA@3 above the start (range's
-    lower end > 0), H@3 at most 1.0 below it, then the highest mean of the three."""
+    """shipped.json names the localisation fine-tune snapshots of the default's SobelNet (0.6.7's rule, and 0.6.12's
+    from that file); each is what its recorded rule picks from its paired results (:func:`_loc_rule_pick`), and the
+    packaged file is the later rule's pick where it has one (that very file: sha256), else 0.6.7's (its step)."""
+    import hashlib
+    import importlib.resources
     import json
 
     from kornia_sobelnet.weights import load_weights
 
     shipped = json.loads((RESULTS / "shipped.json").read_text())
-    runs = shipped["sobelnet_lite_loc_runs"]
-    step = runs["shipped"].rsplit("_", 1)[1]
-    assert load_weights("sobelnet_lite")["step"] == int(step) == shipped["sobelnet_lite_step"]
-    paired = json.loads((RESULTS / "paired_lite_loc.json").read_text())["summary"]
-    assert sorted(paired) == sorted(f"{r}_{s}" for r in runs["runs"] for s in runs["steps"])  # every snapshot measured
-    for name in paired:
-        assert (RESULTS / f"val_lite_{name}.json").is_file()
-    passing = {n: d["all"] for n, d in paired.items()
-               if d["all"]["mma1"]["lo"] > 0 and d["all"]["mma3"]["lo"] > 0 and d["all"]["h3"]["mean"] >= -1.0}
-    assert max(passing, key=lambda n: passing[n]["mean3"]["mean"]) == runs["shipped"]
+    first, later = shipped["sobelnet_lite_loc_runs"], shipped["sobelnet_lite_loc_runs_0612"]
+    assert _loc_rule_pick(first, "paired_lite_loc") == first["shipped"]
+    assert _loc_rule_pick(later, "paired_lite_loc_0612") == later["shipped"]
+    record = later if later["shipped"] else first
+    step = int(record["shipped"].rsplit("_", 1)[1])
+    assert load_weights("sobelnet_lite")["step"] == step == shipped["sobelnet_lite_step"]
+    if later["shipped"]:
+        packaged = importlib.resources.files("kornia_sobelnet").joinpath("weights", "sobelnet_lite.pth")
+        assert hashlib.sha256(packaged.read_bytes()).hexdigest() == later["shipped_sha256"]
 
 
 def test_the_desnet_fine_tune_at_0_6_8s_ratio_ships_only_by_its_rule():

@@ -635,6 +635,21 @@ def _lite_localisation_rows(root: Path) -> tuple[Row, ...]:
                               {run: f"+ localisation term, {what}" for run, what in _LOC_RUNS.items()})
 
 
+#: the localisation fine-tunes of the ``lite`` SobelNet from 0.6.7's file (0.6.12): name -> its distillation teacher
+_LOC0612_RUNS = {"locC": "teacher: 0.5.0's `fast` SobelNet", "locD": "teacher: the start itself"}
+
+
+def _lite_localisation_0612_rows(root: Path) -> tuple[Row, ...]:
+    """0.6.11's default (``val_homography_0611``: 0.6.7's ``sobelnet_lite.pth``), then the snapshots of the two
+    localisation fine-tunes of 0.6.12 (``docs/results/val_lite_loc<C|D>_<step>.json``), 0.6.11's DesNet in every
+    row, then the baselines of 0.6.11's default run."""
+    start = Row("0.6.11's default: `sobelnet_lite.pth` of 0.6.7 (`locA` step 1000), the start of both runs",
+                "val_homography_0611", "sobelnet")
+    return _run_snapshot_rows(root, start, "sobelnet_lite_loc_runs_0612",
+                              {run: f"+ localisation term, {what}" for run, what in _LOC0612_RUNS.items()},
+                              _baselines("val_homography_0611"))
+
+
 #: the fine-tunes of the ``lite`` DesNet at 0.6.8's level ratio (0.6.9): name -> what it runs
 _FT068_RUNS = {"ftD": "the cross-level circle loss at 0.6.8's level ratio (`model.cross_level=0.5952`)",
                "ftE": "the control: the shipped ratio (`model.cross_level=0.6667`), the same steps"}
@@ -911,7 +926,9 @@ TABLES: dict[str, Table] = {
             "sobelnet"),
         Row("a cosine-annealed learning rate from 0.6.10's DesNet, step +6000 (0.6.11, dropped)", "val_long_ftL_6000",
             "sobelnet"),
-        Row("**the default** (0.6.11): the same run resumed, step +12000 (shipped)", "val_homography", "sobelnet"),
+        Row("the same run resumed, step +12000 (0.6.11, shipped)", "val_homography_0611", "sobelnet"),
+        Row("**the default** (0.6.12): the `lite` SobelNet's localisation fine-tune again, its own teacher, step +1500 "
+            "(shipped)", "val_homography", "sobelnet"),
         Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True),
         Row("ALIKED-t16", "val_homography_peers", "aliked-t16", peer=True)),
         (Col("%Rep@3", "rep"), Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
@@ -928,6 +945,13 @@ TABLES: dict[str, Table] = {
                                     "(docs/training.md)."),
     "lite_localisation_paired": Table(_paired_rows("paired_lite_loc", "the start", _LOC_RUNS), _PAIRED_COLS,
                                       precision_col=False, note=f"{_PAIRED_NOTE}."),
+    "lite_localisation_0612": Table(_lite_localisation_0612_rows, _SNAPSHOT_COLS,
+                                    note="Validation benchmark at the default's settings (`image_scales=(0.84, 0.5)`, "
+                                         "2048 keypoints, NMS 5, score_ratio 0.005), 0.6.11's `desnet_lite.pth` in "
+                                         f"every row. {_BASELINES_NOTE} Decided by the rule written before the runs "
+                                         "(docs/results/shipped.json)."),
+    "lite_localisation_0612_paired": Table(_paired_rows("paired_lite_loc_0612", "0.6.11's default", _LOC0612_RUNS),
+                                           _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
     "lite_finetune_068": Table(_lite_finetune_068_rows, _SNAPSHOT_COLS, note=_at_default_0_6_8("the rule")),
     "lite_finetune_068_paired": Table(_paired_rows("paired_lite_ft_068", "0.6.8's default", _FT068_RUNS),
                                       _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
@@ -999,7 +1023,7 @@ TABLES: dict[str, Table] = {
              "run). The rows with their own speed run use `--weights` folders of the runs in docs/training.md, or "
              "`--image-scales`; the thread policy of `realtime=True` in every row. The two `--weights` rows ran "
              "in 0.6.1 at one scale and score_ratio 0.001 (their run folders were not kept). The default, "
-             "one-scale and coarser-scale rows run 0.6.7's localisation fine-tuned SobelNet and 0.6.11's DesNet (the "
+             "one-scale and coarser-scale rows run 0.6.12's localisation fine-tuned SobelNet and 0.6.11's DesNet (the "
              "cross-level circle loss at `gamma = 16`, 12000 steps; the networks' architecture, so their time, is "
              "0.6.6's) at "
              "`lite`'s score_ratio of 0.6.7, 0.005; the other `lite` rows ran before them, "
