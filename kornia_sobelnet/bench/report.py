@@ -988,9 +988,14 @@ TABLES: dict[str, Table] = {
                                                "SobelNet), as above."),
     "multiview_paired_desnet_0611": Table(_paired_rows("paired_multiview_0611", "0.6.10's default", _FT0611_RUNS),
                                           _MULTIVIEW_PAIRED_COLS, precision_col=False,
-                                          note="The default's multi-view result (`multiview`: 0.6.11's DesNet) "
-                                               "minus 0.6.10's default (`multiview_0610`: the same SobelNet), as "
-                                               "above."),
+                                          note="0.6.11's default's multi-view result (`multiview_0611`: its "
+                                               "DesNet) minus 0.6.10's default (`multiview_0610`: the same "
+                                               "SobelNet), as above."),
+    "multiview_paired_sobelnet_0612": Table(
+        _paired_rows("paired_multiview_0612", "0.6.11's default", _LOC0612_RUNS), _MULTIVIEW_PAIRED_COLS,
+        precision_col=False,
+        note="The default's multi-view result (`multiview`: 0.6.12's SobelNet) minus 0.6.11's default re-run "
+             "(0.6.7's `sobelnet_lite.pth` through `--weights`, the same DesNet), as above."),
     "scale_mnn_validation": _scale_mnn_table("val_homography{peers}", "val_scale_mnn{peers}"),
     "scale_mnn_test": _scale_mnn_table("test_homography{peers}", "test_scale_mnn{peers}"),
     "zoom_validation": _zoom_table("val_homography{peers}"),
