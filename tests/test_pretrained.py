@@ -268,8 +268,9 @@ def test_the_0_6_11_longer_desnet_schedules_ship_only_by_their_rule():
     assert repl["shipped"] == (cand if later[cand]["all"]["mean3"]["lo"] > 0 else None)
     packaged = importlib.resources.files("kornia_sobelnet").joinpath("weights", "desnet_lite.pth")
     digest = hashlib.sha256(packaged.read_bytes()).hexdigest()
-    if repl["shipped"]:  # its own run's step: counted from the warm start at 12000
-        assert load_weights("desnet_lite")["step"] == int(repl["shipped"].rsplit("_", 1)[1]) - 12000
+    if repl["shipped"]:  # its own run's step: counted from its warm start, the snapshot the rule shipped
+        start = int(rule["shipped"].rsplit("_", 1)[1])
+        assert load_weights("desnet_lite")["step"] == int(repl["shipped"].rsplit("_", 1)[1]) - start
         assert digest == repl["shipped_sha256"]
     elif rule["shipped"]:
         assert load_weights("desnet_lite")["step"] == int(rule["shipped"].rsplit("_", 1)[1])

@@ -726,11 +726,12 @@ def _lite_long_0611_continuation_rows(root: Path) -> tuple[Row, ...]:
                               "val_long_", steps)
 
 
-def _at_default_0_6_8(rules: str) -> str:
-    """The note of a snapshot table at 0.6.8's default settings, decided by ``rules`` written before the runs."""
+def _at_default_0_6_8(rules: str, fixed: str = "0.6.7's `sobelnet_lite.pth`", where: str = "docs/training.md") -> str:
+    """The note of a snapshot table at 0.6.8's default settings, ``fixed`` (the network the runs did not train) in
+    every row, decided by ``rules`` written before the runs (recorded in ``where``)."""
     return ("Validation benchmark at the default's settings of 0.6.8 (`image_scales=(0.84, 0.5)`, 2048 keypoints, NMS "
-            f"5, score_ratio 0.005), 0.6.7's `sobelnet_lite.pth` in every row. {_BASELINES_NOTE} Decided by {rules} "
-            "written before the runs (docs/training.md).")
+            f"5, score_ratio 0.005), {fixed} in every row. {_BASELINES_NOTE} Decided by {rules} "
+            f"written before the runs ({where}).")
 
 
 def _paired_cols(*metrics: tuple[str, str]) -> tuple[Col, ...]:
@@ -946,10 +947,8 @@ TABLES: dict[str, Table] = {
     "lite_localisation_paired": Table(_paired_rows("paired_lite_loc", "the start", _LOC_RUNS), _PAIRED_COLS,
                                       precision_col=False, note=f"{_PAIRED_NOTE}."),
     "lite_localisation_0612": Table(_lite_localisation_0612_rows, _SNAPSHOT_COLS,
-                                    note="Validation benchmark at the default's settings (`image_scales=(0.84, 0.5)`, "
-                                         "2048 keypoints, NMS 5, score_ratio 0.005), 0.6.11's `desnet_lite.pth` in "
-                                         f"every row. {_BASELINES_NOTE} Decided by the rule written before the runs "
-                                         "(docs/results/shipped.json)."),
+                                    note=_at_default_0_6_8("the rule", "0.6.11's `desnet_lite.pth`",
+                                                           "docs/results/shipped.json")),
     "lite_localisation_0612_paired": Table(_paired_rows("paired_lite_loc_0612", "0.6.11's default", _LOC0612_RUNS),
                                            _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
     "lite_finetune_068": Table(_lite_finetune_068_rows, _SNAPSHOT_COLS, note=_at_default_0_6_8("the rule")),
@@ -964,11 +963,9 @@ TABLES: dict[str, Table] = {
     "lite_long_0611_paired": Table(_paired_rows("paired_lite_long_0611", "0.6.10's default", _FT0611_RUNS),
                                    _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
     "lite_long_0611_continuation": Table(_lite_long_0611_continuation_rows, _SNAPSHOT_COLS,
-                                         note="Validation benchmark at the default's settings (`image_scales=(0.84, "
-                                              "0.5)`, 2048 keypoints, NMS 5, score_ratio 0.005), 0.6.7's "
-                                              f"`sobelnet_lite.pth` in every row. {_BASELINES_NOTE} Decided by the "
-                                              "rule and its amendment written before the runs (docs/results/"
-                                              "shipped.json). Steps count on from 0.6.11's DesNet (`ftH` step 12000)."),
+                                         note=_at_default_0_6_8("the rule and its amendment",
+                                                                where="docs/results/shipped.json")
+                                         + " Steps count on from 0.6.11's DesNet (`ftH` step 12000)."),
     "lite_long_0611_continuation_paired": Table(
         _paired_rows("paired_lite_long_0611_continuation", "0.6.11's default", _FT0611_CONT_RUNS), _PAIRED_COLS,
         precision_col=False,

@@ -156,7 +156,7 @@ class LastCheckpoint(ModelCheckpoint):
         at_max = trainer.max_steps is not None and 0 < trainer.max_steps <= step
         if at_max and self._last_global_step_saved != step:
             # mid-epoch, and also on an epoch's last batch: saved in the epoch-end hooks, such a state resumes by
-            # running the finished epoch's end once more and skipping the next epoch (Lightning #19617)
+            # running the finished epoch's end once more and skipping the next epoch (pytorch-lightning 2.6)
             self._save_last_now(trainer)
 
     def _epoch_end_save(self, trainer: pl.Trainer) -> None:
