@@ -132,7 +132,8 @@ def _loc_rule_pick(rule: dict, paired_file: str):
     import json
 
     paired = json.loads((RESULTS / f"{paired_file}.json").read_text())["summary"]
-    assert sorted(paired) == sorted(f"{r}_{s}" for r in rule["runs"] for s in rule["steps"])  # every snapshot measured
+    steps = rule["steps"] if isinstance(rule["steps"], dict) else {r: rule["steps"] for r in rule["runs"]}
+    assert sorted(paired) == sorted(f"{r}_{s}" for r in rule["runs"] for s in steps[r])  # every snapshot measured
     for name in paired:
         assert (RESULTS / f"val_lite_{name}.json").is_file()
     passing = {n: d["all"] for n, d in paired.items()
@@ -143,7 +144,8 @@ def _loc_rule_pick(rule: dict, paired_file: str):
 def test_shipped_lite_sobelnet_is_the_snapshot_its_rule_chose():
     """shipped.json names the localisation fine-tune snapshots of the default's SobelNet (0.6.7's rule, and 0.6.12's
     from that file); each is what its recorded rule picks from its paired results (:func:`_loc_rule_pick`), and the
-    packaged file is the later rule's pick where it has one (that very file: sha256), else 0.6.7's (its step)."""
+    packaged file is the later rule's pick where it has one (that very file: sha256), else 0.6.7's (its step).
+    0.6.13's rule (two more runs from 0.6.12's file) picks nothing, which is what shipped.json records."""
     import hashlib
     import importlib.resources
     import json
@@ -154,6 +156,8 @@ def test_shipped_lite_sobelnet_is_the_snapshot_its_rule_chose():
     first, later = shipped["sobelnet_lite_loc_runs"], shipped["sobelnet_lite_loc_runs_0612"]
     assert _loc_rule_pick(first, "paired_lite_loc") == first["shipped"]
     assert _loc_rule_pick(later, "paired_lite_loc_0612") == later["shipped"]
+    third = shipped["sobelnet_lite_loc_runs_0613"]
+    assert _loc_rule_pick(third, "paired_lite_loc_0613") is None and third["shipped"] is None
     record = later if later["shipped"] else first
     step = int(record["shipped"].rsplit("_", 1)[1])
     assert load_weights("sobelnet_lite")["step"] == step == shipped["sobelnet_lite_step"]

@@ -175,6 +175,26 @@ def test_each_source_line_names_the_defaults_image_scales():
     assert _default_scales({"summary": {"sobelnet-paper": {}, "sift": {}}, "meta": {}}) is None
 
 
+def test_each_source_line_names_the_cpu_kernels_when_recorded():
+    """Speed ratios to peers move with the CPU's vector instructions (AVX2 against AVX-512 kernels), so a result
+    file records the set torch dispatches to and its source line names it; files before 0.6.13 record none and
+    their lines stay as they were."""
+    from types import SimpleNamespace
+
+    import torch
+
+    from kornia_sobelnet.bench.cli import run_meta
+    from kornia_sobelnet.bench.report import _source_lines
+
+    meta = run_meta(SimpleNamespace(command="kornia-sobelnet bench speed X", score_ratio=None), ["sift"])
+    assert meta["cpu_capability"] == torch.backends.cpu.get_cpu_capability() != ""
+    line = _source_lines({"meta": meta, "rows": [{"method": "sift"}]}, "speed_x")
+    assert line.endswith(f"thread(s), native bf16: {'yes' if meta['cpu_native_bf16'] else 'no'}, CPU kernels "
+                         f"{meta['cpu_capability']} -> docs/results/speed_x.json\n")
+    old = {k: v for k, v in meta.items() if k != "cpu_capability"}
+    assert "CPU kernels" not in _source_lines({"meta": old, "rows": [{"method": "sift"}]}, "speed_x")
+
+
 def _homography_json(path: Path, rows: list[tuple[str, float, float, float]], method: str = "sobelnet") -> Path:
     """A bench homography --out JSON with per-pair rows (sequence, mma@1, mma@3, corner error)."""
     pairs = [{"method": method, "sequence": seq, "pair": "1-2", "mma": [m1, 0.0, m3] + [1.0] * 7, "h_error": err}

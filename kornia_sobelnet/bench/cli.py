@@ -60,7 +60,8 @@ def _report_skipped(skipped: dict[str, str]) -> str:
 
 def run_meta(args, methods=()) -> dict:
     """What a result file needs to be read without its log: the command, when, the package and torch versions,
-    threads, the CPU's native bf16 and, for our methods, the DesNet precision that ran (``auto`` resolved), the
+    threads, the CPU's native bf16 and the vector instructions torch's CPU kernels use (``cpu_capability``:
+    ``AVX2``, ``AVX512``, ...; speed ratios to peers move with it), and, for our methods, the DesNet precision that ran (``auto`` resolved), the
     ``image_scales`` each extracted at (``"0.75,0.5"``) and the detector's ``score_ratio`` of each."""
     from ..feature import native_cpu_bf16, resolve_precision
     from .extractors import SOBELNET_METHODS, method_score_ratio
@@ -77,6 +78,7 @@ def run_meta(args, methods=()) -> dict:
     return {"command": getattr(args, "command", None), "date": time.strftime("%Y-%m-%d"),
             "torch": torch.__version__, "threads": getattr(args, "threads", torch.get_num_threads()),
             "cpu": platform.processor() or platform.machine(), "cpu_native_bf16": native_cpu_bf16(),
+            "cpu_capability": cpu_capability(),
             "desnet_precision": precision, "image_scales": scales, "version": __version__,
             "score_ratio": {m: method_score_ratio(m, getattr(args, "score_ratio", None))
                             for m in methods if m.startswith("sobelnet")}}
@@ -94,9 +96,14 @@ def _finish(args, name: str, payload: dict, skipped: dict[str, str]) -> Path:
     return path
 
 
+def cpu_capability() -> str:
+    """The vector instruction set torch's CPU kernels dispatch to here (``AVX2``, ``AVX512``, ``DEFAULT`` ...)."""
+    return str(torch.backends.cpu.get_cpu_capability())
+
+
 def _header(args, what: str) -> str:
     return (f"# bench {what} | {time.strftime('%Y-%m-%d %H:%M')} | torch {torch.__version__}, "
-            f"{torch.get_num_threads()} threads, {platform.processor() or platform.machine()}")
+            f"{torch.get_num_threads()} threads, {platform.processor() or platform.machine()} ({cpu_capability()})")
 
 
 def cmd_homography(args) -> None:

@@ -187,16 +187,23 @@ def render(table: Table, ctx: _Ctx) -> str:
         out += f"\n{table.note}\n"
     out += "\n```bash\n"
     for src in dict.fromkeys(sources):
-        data = ctx.load(src)
-        meta = data.get("meta", {})
-        ratio, scales = _score_ratio(data), _default_scales(data)
-        when = f"  # {meta.get('date', '?')}, " + (f"{meta['version']}, " if "version" in meta else "") + \
-               f"torch {meta.get('torch', '?')}, {meta.get('threads', '?')} thread(s), " \
-               f"native bf16: {'yes' if meta.get('cpu_native_bf16') else 'no'}" + \
-               ("" if ratio is None else f", score_ratio {_score_ratio_text(ratio)}") + \
-               ("" if scales is None else f", sobelnet at image_scales {scales}") + f" -> docs/results/{src}.json"
-        out += f"{meta.get('command') or '(command not recorded)'}\n{when}\n"
+        out += _source_lines(ctx.load(src), src)
     return out + "```\n"
+
+
+def _source_lines(data: dict, src: str) -> str:
+    """A table's two lines for one result file: its command, then when and how it ran (version, torch, threads,
+    native bf16, the CPU kernels' instruction set where the file records it, the threshold and the default's
+    image scales) and the file."""
+    meta = data.get("meta", {})
+    ratio, scales = _score_ratio(data), _default_scales(data)
+    when = f"  # {meta.get('date', '?')}, " + (f"{meta['version']}, " if "version" in meta else "") + \
+           f"torch {meta.get('torch', '?')}, {meta.get('threads', '?')} thread(s), " \
+           f"native bf16: {'yes' if meta.get('cpu_native_bf16') else 'no'}" + \
+           (f", CPU kernels {meta['cpu_capability']}" if meta.get("cpu_capability") else "") + \
+           ("" if ratio is None else f", score_ratio {_score_ratio_text(ratio)}") + \
+           ("" if scales is None else f", sobelnet at image_scales {scales}") + f" -> docs/results/{src}.json"
+    return f"{meta.get('command') or '(command not recorded)'}\n{when}\n"
 
 
 def _blocks(text: str) -> list[tuple[str, int, int]]:
@@ -421,6 +428,18 @@ def _speed_cols(source: str | None = None, times: str = "640x480 p50 / p90 ms", 
 _SPEED = (*_speed_cols(),
           Col("SobelNet / DesNet ms", "640x480:SobelNet:ms_per_image/640x480:DesNet:ms_per_image"),
           Col("1280x960 p50 / p90 ms", "1280x960:extract:ms_per_image/1280x960:extract:p90_ms"))
+_BUDGET_NOTE = ("Idle, 60 interleaved rounds, 2 threads, 2048 keypoints, NMS 5 (ours); as in every speed run, glibc's "
+                "malloc is warmed for the whole process (`perf.warm_malloc`, which `realtime=True` also does).")
+
+
+def _speed_budget_table(source: str, note: str) -> Table:
+    """The speed budget's rows from one ``bench speed`` run (``docs/results/<source>.json``): the default with
+    torch's threads and under the thread policy, and SIFT of the same run."""
+    return Table((Row("**default**, torch's threads (as `SobelNetDesNet()` runs)", source, "sobelnet-fixed-threads"),
+                  Row("default, `realtime=True` (thread policy: the command line)", source, "sobelnet"),
+                  Row("OpenCV RootSIFT", source, "sift")), _SPEED, note=note)
+
+
 _SPEED_ROWS = (("**default** (`lite`, thread policy)", "sobelnet"), ("`fast` configuration", "sobelnet-fast"),
                ("`paper` configuration", "sobelnet-paper"),
                (_ONE_SCALE_LABEL, "sobelnet-one-scale"), (_COARSER_LABEL, "sobelnet-ms"),
@@ -648,6 +667,39 @@ def _lite_localisation_0612_rows(root: Path) -> tuple[Row, ...]:
     return _run_snapshot_rows(root, start, "sobelnet_lite_loc_runs_0612",
                               {run: f"+ localisation term, {what}" for run, what in _LOC0612_RUNS.items()},
                               _baselines("val_homography_0611"))
+
+
+#: the localisation fine-tunes of the ``lite`` SobelNet from 0.6.12's file (0.6.13): name -> (what it runs, the
+#: run's step at 0.6.12's file: ``locE`` is ``locD`` resumed, so its steps count on from 1500)
+_LOC0613_RUNS = {"locE": ("`locD` resumed from its last checkpoint (teacher: 0.6.7's file, restored from it)", 1500),
+                 "locF": ("from the start, teacher: the start itself, seed 3", 0)}
+
+
+def _loc0613_label(name: str) -> str:
+    """A 0.6.13 localisation snapshot (``<run>_<step>``) by its steps past the start (and the run's own step)."""
+    run, step = name.rsplit("_", 1)
+    what, offset = _LOC0613_RUNS[run]
+    return f"{what}, step +{int(step) - offset}" + (f" (the run's step {step})" if offset else "")
+
+
+def _lite_localisation_0613_rows(root: Path) -> tuple[Row, ...]:
+    """0.6.12's default (``val_homography``), then the snapshots of the two localisation fine-tunes of 0.6.13
+    (``docs/results/val_lite_loc<E|F>_<step>.json``, the steps its rule planned), 0.6.11's DesNet in every row,
+    then the baselines of 0.6.12's default run."""
+    rule = _shipped(root).get("sobelnet_lite_loc_runs_0613", {})
+    start = Row("0.6.12's default: `sobelnet_lite.pth` of 0.6.12 (`locD` step 1500), the start of both runs",
+                "val_homography", "sobelnet")
+    shipped = rule.get("shipped")
+    snaps = tuple(Row(f"**{_loc0613_label(n)} (shipped)**" if n == shipped else _loc0613_label(n),
+                      f"val_lite_{n}", "sobelnet")
+                  for run, steps in rule.get("steps", {}).items() for n in (f"{run}_{st}" for st in steps))
+    return (start,) + snaps + _baselines("val_homography")
+
+
+def _lite_localisation_0613_paired_rows(root: Path) -> tuple[Row, ...]:
+    """The rows of ``paired_lite_loc_0613``: each snapshot minus 0.6.12's default."""
+    names = json.loads((root / "docs" / "results" / "paired_lite_loc_0613.json").read_text())["summary"]
+    return tuple(Row(f"{_loc0613_label(n)}, minus 0.6.12's default", "paired_lite_loc_0613", n) for n in names)
 
 
 #: the fine-tunes of the ``lite`` DesNet at 0.6.8's level ratio (0.6.9): name -> what it runs
@@ -951,6 +1003,11 @@ TABLES: dict[str, Table] = {
                                                            "docs/results/shipped.json")),
     "lite_localisation_0612_paired": Table(_paired_rows("paired_lite_loc_0612", "0.6.11's default", _LOC0612_RUNS),
                                            _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
+    "lite_localisation_0613": Table(_lite_localisation_0613_rows, _SNAPSHOT_COLS,
+                                    note=_at_default_0_6_8("the rule", "0.6.11's `desnet_lite.pth`",
+                                                           "docs/results/shipped.json")),
+    "lite_localisation_0613_paired": Table(_lite_localisation_0613_paired_rows, _PAIRED_COLS, precision_col=False,
+                                           note=f"{_PAIRED_NOTE}."),
     "lite_finetune_068": Table(_lite_finetune_068_rows, _SNAPSHOT_COLS, note=_at_default_0_6_8("the rule")),
     "lite_finetune_068_paired": Table(_paired_rows("paired_lite_ft_068", "0.6.8's default", _FT068_RUNS),
                                       _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
@@ -1152,12 +1209,9 @@ TABLES: dict[str, Table] = {
                              "(`fast`), 2048 keypoints, NMS 5, the default `--workers 1`; resident memory read from "
                              "/proc every 0.5 s."),
     "speed": Table(_rows("speed", _SPEED_ROWS), _SPEED, precision_col=True),
-    "speed_budget": Table((
-        Row("**default**, torch's threads (as `SobelNetDesNet()` runs)", "speed_budget", "sobelnet-fixed-threads"),
-        Row("default, `realtime=True` (thread policy: the command line)", "speed_budget", "sobelnet"),
-        Row("OpenCV RootSIFT", "speed_budget", "sift")), _SPEED,
-        note="Idle, 60 interleaved rounds, 2 threads, 2048 keypoints, NMS 5 (ours); as in every speed run, glibc's "
-             "malloc is warmed for the whole process (`perf.warm_malloc`, which `realtime=True` also does)."),
+    "speed_budget": _speed_budget_table("speed_budget", _BUDGET_NOTE),
+    "speed_budget_0613": _speed_budget_table("speed_budget_0613", f"{_BUDGET_NOTE} The same command again with 0.6.13 "
+                                             "(0.6.12's networks: the architecture of 0.6.6)."),
     "speed_load": Table(_rows("speed_load1", tuple(r for r in _SPEED_ROWS if r[1] != "sobelnet-fast") + _CONTROL_ROWS),
                         _SPEED, precision_col=True,
                         note="One busy background process (`--load 1`)."),
