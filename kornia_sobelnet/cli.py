@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from .errors import require_extra
-from .factory import build_feature, image_scales_arg, image_scales_text, sample_pair, upright_arg
+from .factory import build_feature, describe_scale_arg, image_scales_arg, image_scales_text, sample_pair, upright_arg
 from .feature import CONFIGS, DEFAULT_CONFIG, default_image_scales
 
 __all__ = ["main", "BAD_INPUT", "check_output_file"]
@@ -45,6 +45,10 @@ def _add_common(p: argparse.ArgumentParser) -> None:
                         "slower: docs/results.md); default: the config's ("
                         + image_scales_text(default_image_scales()) + " for lite, the default; 1, the image "
                         "as it is, for fast, paper and --upright false)")
+    p.add_argument("--describe-scale", type=describe_scale_arg, default=None, metavar="C",
+                   help="describe the keypoints found at each image scale s on the image resized by C * s, e.g. "
+                        "--image-scales 1,0.7071 --describe-scale 0.7071 (keypoints at full resolution, DesNet on "
+                        "the coarser images; docs/results.md); default: 1, the image each keypoint was found on")
 
 
 #: where ``demo`` and ``plot-log`` write by default (ignored by git)
@@ -83,7 +87,7 @@ def cmd_match(args: argparse.Namespace, feat=None) -> dict:
     if feat is None:
         feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,
                          desnet_precision=args.desnet_precision, image_scales=args.image_scales,
-                         upright=args.upright)
+                         upright=args.upright, describe_scale=args.describe_scale)
     rgb = [read_image(p) for p in (args.image0, args.image1)]
     arrays = [im.permute(1, 2, 0).numpy() for im in rgb]
     t0 = time.perf_counter()
@@ -138,7 +142,7 @@ def cmd_demo(args: argparse.Namespace) -> dict:
     check_output_file(args.out)
     feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,  # says
                          desnet_precision=args.desnet_precision, image_scales=args.image_scales,
-                         upright=args.upright)  # which weights
+                         upright=args.upright, describe_scale=args.describe_scale)  # which weights
     im0, im1, h = sample_pair()
     print(f"demo: matching the shipped pair {im0.name} -> {im1.name} (HPatches v_graffiti, viewpoint change)")
     args.image0, args.image1, args.gt_homography = str(im0), str(im1), str(h)
@@ -192,7 +196,7 @@ def cmd_extract(args: argparse.Namespace) -> int:
     jobs = shard_jobs(jobs, args.shard)
     feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,
                          desnet_precision=args.desnet_precision, image_scales=args.image_scales,
-                         upright=args.upright)
+                         upright=args.upright, describe_scale=args.describe_scale)
     settings = extraction_settings(feat)
     suffix = _shard_suffix(args.shard)
     failures = [(m, "does not exist") for m in missing]
@@ -272,7 +276,7 @@ def cmd_reconstruct(args: argparse.Namespace) -> int:
         raise NotADirectoryError(f"{args.images} is not a folder of photos")
     feat = build_feature(args.weights, args.max_keypoints, args.nms_size, args.device, config=args.config,
                          desnet_precision=args.desnet_precision, image_scales=args.image_scales,
-                         upright=args.upright)
+                         upright=args.upright, describe_scale=args.describe_scale)
     if not args.verbose:  # COLMAP's INFO lines (hundreds per run) off; its warnings stay
         import pycolmap
 
@@ -294,7 +298,7 @@ def cmd_export(args: argparse.Namespace) -> None:
 
     feat = build_feature(args.weights, args.max_keypoints, args.nms_size, "cpu", config=args.config,
                          desnet_precision=args.desnet_precision, image_scales=args.image_scales,
-                         upright=args.upright)
+                         upright=args.upright, describe_scale=args.describe_scale)
     for p in export_onnx(feat, args.out, args.opset):
         print(f"wrote {p}")
 

@@ -30,7 +30,7 @@ from .ops import (
 from .sobelnet import SobelNet
 
 __all__ = ["Keypoints", "detect_keypoints", "detect_with_conf", "edge_like", "normalize_scores", "SobelNetDetector",
-           "detector_default_conf", "image_levels", "merge_levels", "detect_levels", "check_image_scales",
+           "detector_default_conf", "image_levels", "description_levels", "merge_levels", "detect_levels", "check_image_scales",
            "check_upright", "check_detector_conf", "keypoint_laf_scales", "keypoint_orientations", "keypoint_lafs"]
 
 detector_default_conf: dict[str, Any] = {
@@ -45,6 +45,8 @@ detector_default_conf: dict[str, Any] = {
     "image_scales": (1.0,),  # detect on the image resized by each of these (1.0: the image as it is); the keypoints
     # of all scales compete for the num_features slots by their normalised score (image_levels / merge_levels).
     # SobelNetDesNet's default depends on its config and upright (feature.default_image_scales)
+    "describe_scale": 1.0,  # the keypoints found on the image resized by s are described on it resized by
+    # describe_scale * s (1.0: as they were found; description_levels); the detector itself does not use it
     "upright": True,  # False: each LAF carries its keypoint's intensity-centroid orientation (ops.centroid_orientation,
     # over the LAF's circle); True: orientation 0 (SobelNetDesNet(upright=False) also loads the rotation-trained DesNet)
 }
@@ -75,8 +77,11 @@ def check_detector_conf(conf: dict[str, Any]) -> dict[str, Any]:
     need(conf["subpixel"] in ("quadratic", True, False), "subpixel", "'quadratic' (or True) or False")
     need(number(conf["edge_ratio"]) and conf["edge_ratio"] >= 0.0, "edge_ratio", "a number >= 0 (0: off)")
     need(number(conf["laf_scale"]) and conf["laf_scale"] > 0.0, "laf_scale", "a positive number (pixels)")
+    need(number(conf["describe_scale"]) and 0.0 < conf["describe_scale"] <= 1.0, "describe_scale",
+         "a number in (0, 1] (1.0: describe each keypoint on the image it was found on)")
     check_upright(conf["upright"])
-    return {**conf, "image_scales": check_image_scales(conf["image_scales"])}
+    return {**conf, "image_scales": check_image_scales(conf["image_scales"]),
+            "describe_scale": float(conf["describe_scale"])}
 
 
 def check_upright(upright: Any) -> bool:
@@ -303,6 +308,43 @@ def image_levels(image: torch.Tensor, scales: tuple[float, ...]) -> list[tuple[i
             src = image
         made[i] = src = rescale_image(src, size)
     return [(i, made[i]) for i in sorted(made)] or [(0, image)]
+
+
+def description_levels(image: torch.Tensor, levels: list[tuple[int, torch.Tensor]], scales: tuple[float, ...],
+                       describe_scale: float) -> list[tuple[int, torch.Tensor]]:
+    r"""The images the keypoints of each level of :func:`image_levels` are described on: the levels themselves for
+    ``describe_scale=1``, else for level ``i`` the image resized by ``describe_scale * scales[i]``
+    (:func:`~kornia_sobelnet.ops.rescale_image`, from the smallest level image at least as large), which is a
+    level's own image where the sizes agree (``image_scales=(1.0, 0.7071), describe_scale=0.7071``: the second
+    level's image describes the first level's keypoints, one resize for both networks). A size under
+    ``min_image_size`` keeps the level's own image. The keypoints' positions are mapped to whichever image
+    describes them (:func:`~kornia_sobelnet.ops.image_to_level_xy`), so this changes what the descriptor sees
+    (a coarser image, a wider context per map cell, a cheaper DesNet), not where the keypoints are.
+
+    Example:
+        >>> img = torch.rand(1, 1, 96, 128)
+        >>> levels = image_levels(img, (1.0, 0.75))
+        >>> [tuple(im.shape[-2:]) for _, im in description_levels(img, levels, (1.0, 0.75), 0.75)]
+        [(72, 96), (54, 72)]
+        >>> description_levels(img, levels, (1.0, 0.75), 0.75)[0][1] is levels[1][1]
+        True
+    """
+    if describe_scale == 1.0:
+        return levels
+    h, w = image.shape[-2:]
+    made = {tuple(im.shape[-2:]): im for _, im in levels}
+    out = []
+    for i, im in levels:
+        size = scaled_size(h, w, describe_scale * (scales[i] if len(scales) > i else 1.0))
+        if min(size) < min_image_size:
+            out.append((i, im))
+            continue
+        if size not in made:
+            src = min((m for m in [image, *made.values()] if m.shape[-2] >= size[0] and m.shape[-1] >= size[1]),
+                      key=lambda m: m.shape[-2] * m.shape[-1])
+            made[size] = rescale_image(src, size)
+        out.append((i, made[size]))
+    return out
 
 
 def merge_levels(found: list[tuple[int, Keypoints]], sizes: list[tuple[int, int]], image_size: tuple[int, int],

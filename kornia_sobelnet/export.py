@@ -18,6 +18,7 @@ from torch import nn
 from .detector import (
     Keypoints,
     check_image_scales,
+    description_levels,
     detect_levels,
     detect_with_conf,
     detector_default_conf,
@@ -106,7 +107,8 @@ class OnnxSobelNetDesNet:
         check_image(img)
         scales = self.conf["image_scales"]
         size = tuple(img.shape[-2:])
-        if scales == (1.0,):
+        c = float(self.conf.get("describe_scale", 1.0))
+        if scales == (1.0,) and c == 1.0:
             kp, level = detect_with_conf(self._run(self.sobelnet, img), self.conf), None
             dmap = self._run(self.desnet, img)
 
@@ -115,9 +117,10 @@ class OnnxSobelNetDesNet:
         else:  # the multi-scale path of SobelNetDesNet (image_levels / merge_levels), with the exported networks
             levels = [(i, im.contiguous()) for i, im in image_levels(img, scales)]
             kp, level = detect_levels(levels, size, self._detect, self.conf["num_features"])
+            described = [(i, im.contiguous()) for i, im in description_levels(img, levels, scales, c)]
 
             def describe(xy, lv):
-                return describe_levels(levels, xy, lv, size, self._describe, self.dim)
+                return describe_levels(described, xy, lv, size, self._describe, self.dim)
         ori = keypoint_orientations(img, kp, level, self.conf)
         if ori is None:
             descs = describe(kp.xy, level)

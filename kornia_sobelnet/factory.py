@@ -16,7 +16,7 @@ from .detector import check_image_scales
 from .feature import DEFAULT_CONFIG, SobelNetDesNet
 from .sobelnet import SobelNet
 
-__all__ = ["build_feature", "check_device", "image_scales_arg", "image_scales_text", "upright_arg", "sample_pair"]
+__all__ = ["build_feature", "check_device", "describe_scale_arg", "image_scales_arg", "image_scales_text", "upright_arg", "sample_pair"]
 
 
 def check_device(device: str) -> torch.device:
@@ -45,6 +45,17 @@ def image_scales_arg(text: str) -> tuple[float, ...]:
         raise argparse.ArgumentTypeError(str(e).replace("could not convert string to float", "not a number")) from None
 
 
+def describe_scale_arg(text: str) -> float:
+    """``--describe-scale`` ("0.7071") as a float in (0, 1], or argparse's error naming the problem."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 < value <= 1.0:  # NaN fails too
+        raise argparse.ArgumentTypeError(f"must be a number in (0, 1], got {text}")
+    return value
+
+
 def image_scales_text(scales) -> str:
     """A set of image scales as ``--image-scales`` takes it and result files record it (``"0.84,0.5"``): the
     inverse of :func:`image_scales_arg`."""
@@ -68,7 +79,8 @@ def sample_pair() -> tuple[Path, Path, Path]:
 def build_feature(weights: str | None, max_keypoints: int, nms_size: int, device: str, say=print,
                   config: str | None = None, desnet_precision: str = "fp32", untrained: int | None = None,
                   threads: str | None = "auto", image_scales: tuple[float, ...] | None = None,
-                  score_ratio: float | None = None, upright: bool = True) -> SobelNetDesNet:
+                  score_ratio: float | None = None, upright: bool = True,
+                  describe_scale: float | None = None) -> SobelNetDesNet:
     """The extractor a command uses: ``--weights`` folder, else packaged weights of ``config`` (default:
     :data:`~kornia_sobelnet.feature.DEFAULT_CONFIG`), else random (and says so).
 
@@ -77,6 +89,7 @@ def build_feature(weights: str | None, max_keypoints: int, nms_size: int, device
     ``image_scales``: the multi-scale option of :data:`~kornia_sobelnet.detector.detector_default_conf` (None: the
     default). ``score_ratio``: the detector's relative score threshold (None: the default). ``upright=False``: the
     rotation variant (the rotation-trained DesNet where no ``--weights`` DesNet is given, orientations in the LAFs).
+    ``describe_scale``: describe on the images resized by it times each image scale (None: the default, 1.0).
     """
     config = config or DEFAULT_CONFIG
     check_device(device)
@@ -87,6 +100,8 @@ def build_feature(weights: str | None, max_keypoints: int, nms_size: int, device
         kw["image_scales"] = tuple(image_scales)
     if score_ratio is not None:
         kw["score_ratio"] = float(score_ratio)
+    if describe_scale is not None:
+        kw["describe_scale"] = float(describe_scale)
     if untrained is not None:
         feat = SobelNetDesNet(pretrained=SobelNetDesNet.has_packaged_weights(config, upright), **kw)
         torch.manual_seed(untrained)

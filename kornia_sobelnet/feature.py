@@ -17,7 +17,7 @@ from torch import nn
 
 from .desnet import DesNet, desnet_configs
 from .detector import (Keypoints, SobelNetDetector, check_detector_conf, check_image_scales, check_upright,
-                       detector_default_conf, image_levels)
+                       description_levels, detector_default_conf, image_levels)
 from .ops import (ArrayLike, check_dtype, check_image, frame_points, gray_size, image_to_level_xy,
                   sample_descriptor_rows, sample_descriptors, to_gray_tensor)
 from .perf import ThreadPolicy, warm_malloc
@@ -228,6 +228,8 @@ class DesNetDescriptor(nn.Module):
         precision: ``desnet_precision`` (:data:`PRECISIONS`).
         image_scales: the multi-scale feature's scales: each LAF is described on the level of its scale.
         laf_scale: LAF scale of a keypoint found at image scale 1.
+        describe_scale: each LAF of image scale ``s`` is described on the image resized by ``describe_scale * s``
+            (:func:`~kornia_sobelnet.detector.description_levels`; 1.0: on its own level).
         in_frames: the rotation variant's descriptor (five samples in each LAF's frame).
 
     Shape:
@@ -245,7 +247,8 @@ class DesNetDescriptor(nn.Module):
     """
 
     def __init__(self, desnet: DesNet | None = None, precision: str = "fp32", image_scales: tuple[float, ...] = (1.0,),
-                 laf_scale: float = detector_default_conf["laf_scale"], in_frames: bool = False) -> None:
+                 laf_scale: float = detector_default_conf["laf_scale"], in_frames: bool = False,
+                 describe_scale: float = 1.0) -> None:
         super().__init__()
         self.in_frames = bool(in_frames)
         if precision not in PRECISIONS:
@@ -254,25 +257,31 @@ class DesNetDescriptor(nn.Module):
         self.precision = precision
         self.image_scales = check_image_scales(image_scales)
         self.laf_scale = float(laf_scale)
+        self.describe_scale = check_detector_conf({**detector_default_conf, "describe_scale": describe_scale}
+                                                  )["describe_scale"]
 
     def describe(self, img: torch.Tensor, xy: torch.Tensor, level: torch.Tensor | None = None) -> torch.Tensor:
         """Float32 descriptors (B, N, D) at pixel positions ``xy`` (B, N, 2) of ``img`` (B, 1, H, W), DesNet run in
-        ``precision``; with ``level`` (B, N) (:meth:`~kornia_sobelnet.detector.SobelNetDetector.detect`), each
-        keypoint is described on the image resized by ``image_scales[level]``, as it was detected."""
+        ``precision``, on ``img`` itself; with ``level`` (B, N) (:meth:`~kornia_sobelnet.detector.
+        SobelNetDetector.detect`, zeros for one scale), each keypoint is described on the image resized by
+        ``describe_scale * image_scales[level]`` (as it was detected, for the default ``describe_scale=1``)."""
         check_image(img)
         check_dtype(img, self.desnet)
         return self._describe_checked(img, xy, level)
 
     def _describe_checked(self, img: torch.Tensor, xy: torch.Tensor, level: torch.Tensor | None = None
                           ) -> torch.Tensor:
-        if level is None or self.image_scales == (1.0,):
+        if level is None or (self.image_scales == (1.0,) and self.describe_scale == 1.0):
             return self._describe(img, xy)
-        return self.describe_levels(image_levels(img, self.image_scales), xy, level, tuple(img.shape[-2:]))
+        levels = image_levels(img, self.image_scales)
+        return self.describe_levels(description_levels(img, levels, self.image_scales, self.describe_scale), xy,
+                                    level, tuple(img.shape[-2:]))
 
     def describe_levels(self, levels: list[tuple[int, torch.Tensor]], xy: torch.Tensor, level: torch.Tensor,
                         image_size: tuple[int, int]) -> torch.Tensor:
-        """:meth:`describe` from the levels of :func:`~kornia_sobelnet.detector.image_levels` of a checked image:
-        DesNet runs once per level that holds a keypoint, and each keypoint takes the descriptor of its own level
+        """:meth:`describe` from the images that describe the levels of a checked image
+        (:func:`~kornia_sobelnet.detector.description_levels` of :func:`~kornia_sobelnet.detector.image_levels`):
+        DesNet runs once per image that holds a keypoint, and each keypoint takes the descriptor of its own level
         (:func:`describe_levels`)."""
         return describe_levels(levels, xy, level, image_size, self._describe, self.desnet.dim)
 
@@ -303,8 +312,8 @@ class DesNetDescriptor(nn.Module):
     def _describe_lafs(self, img: torch.Tensor, lafs: torch.Tensor, level: torch.Tensor | None = None,
                        levels: list[tuple[int, torch.Tensor]] | None = None) -> torch.Tensor:
         """Descriptors (B, N, :attr:`dim`) of ``lafs`` on a checked ``img``: at their centres, or in their frames
-        with ``in_frames``; ``levels``: the levels of :func:`~kornia_sobelnet.detector.image_levels` when already
-        made."""
+        with ``in_frames``; ``levels``: the images that describe each level (:func:`~kornia_sobelnet.detector.
+        description_levels`) when already made."""
         size = tuple(img.shape[-2:])
 
         def describe(xy: torch.Tensor, lv: torch.Tensor | None) -> torch.Tensor:
@@ -320,7 +329,7 @@ class DesNetDescriptor(nn.Module):
         check_image(img)
         check_dtype(img, self.desnet)
         KORNIA_CHECK_LAF(lafs)
-        level = self.lafs_levels(lafs) if self.image_scales != (1.0,) else None
+        level = self.lafs_levels(lafs) if self.image_scales != (1.0,) or self.describe_scale != 1.0 else None
         descs = self._describe_lafs(img, lafs, level)
         return descs * laf_is_filled(lafs)[..., None].to(descs.dtype)
 
@@ -355,6 +364,10 @@ class SobelNetDesNet(LocalFeature):
             scale (keypoints of all scales share the ``num_features`` slots; each LAF's scale is
             ``laf_scale / s``); default :func:`default_image_scales` of ``config`` and ``upright``: ``(0.84, 0.5)``
             for the upright ``lite`` default, ``(1.0,)`` (one scale, the image as it is) for the others.
+            ``describe_scale`` (default 1.0): describe the keypoints found at scale ``s`` on the image resized by
+            ``describe_scale * s`` (:func:`~kornia_sobelnet.detector.description_levels`), e.g.
+            ``image_scales=(1.0, 0.7071), describe_scale=0.7071``: keypoints found at full resolution, DesNet run
+            on the two coarser images only (docs/results.md, "Describing on a coarser image").
 
     Returns:
         ``forward(img)`` gives ``lafs (B, N, 2, 3)``, ``responses (B, N)`` and ``descs (B, N, D)``; slots that no
@@ -396,7 +409,8 @@ class SobelNetDesNet(LocalFeature):
         self._thread_policy = ThreadPolicy() if conf["threads"] == "auto" else None
         detector = SobelNetDetector(sobelnet, **{k: conf[k] for k in detector_default_conf})
         super().__init__(detector, DesNetDescriptor(desnet, conf["desnet_precision"], conf["image_scales"],
-                                                    conf["laf_scale"], in_frames=not upright))
+                                                    conf["laf_scale"], in_frames=not upright,
+                                                    describe_scale=conf["describe_scale"]))
         self.conf = conf
         warm = conf["warm_malloc"]
         if warm:
@@ -413,11 +427,14 @@ class SobelNetDesNet(LocalFeature):
         return self.descriptor.desnet
 
     def macs(self, height: int = 480, width: int = 640) -> dict[str, int]:
-        """Multiply-accumulates of each network for one ``height x width`` image, summed over ``image_scales``."""
-        sizes = [tuple(im.shape[-2:]) for _, im in image_levels(torch.empty(1, 1, height, width),
-                                                                  self.detector.conf["image_scales"])]
-        return {"SobelNet": sum(self.sobelnet.macs(h, w) for h, w in sizes),
-                "DesNet": sum(self.desnet.macs(h, w) for h, w in sizes)}
+        """Multiply-accumulates of each network for one ``height x width`` image, summed over ``image_scales``
+        (DesNet: over the images that describe them, once per distinct image, :func:`description_levels`)."""
+        img, scales = torch.empty(1, 1, height, width), self.detector.conf["image_scales"]
+        levels = image_levels(img, scales)
+        described = {id(im): tuple(im.shape[-2:])
+                     for _, im in description_levels(img, levels, scales, self.descriptor.describe_scale)}
+        return {"SobelNet": sum(self.sobelnet.macs(*im.shape[-2:]) for _, im in levels),
+                "DesNet": sum(self.desnet.macs(h, w) for h, w in described.values())}
 
     @property
     def upright(self) -> bool:
@@ -509,15 +526,17 @@ class SobelNetDesNet(LocalFeature):
                          ) -> tuple[Keypoints, torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
         """:meth:`detect_and_describe` of a checked gray image, plus the slots' orientations (None if upright) and
         levels (None for one scale)."""
-        det, size = self.detector, tuple(img.shape[-2:])
-        levels = image_levels(img, det.conf["image_scales"]) if det.multiscale else None  # made once for both
+        det, size, c = self.detector, tuple(img.shape[-2:]), self.descriptor.describe_scale
+        scales = det.conf["image_scales"]
+        levels = image_levels(img, scales) if det.multiscale or c != 1.0 else None  # made once for both
         kp, level = det._detect_checked(img, mask) if levels is None else det.detect_levels(levels, size, mask)
+        described = None if levels is None else description_levels(img, levels, scales, c)
         ori = det.orientations(img, kp, level)
         if ori is None:
             descs = (self.descriptor._describe(img, kp.xy) if levels is None else
-                     self.descriptor.describe_levels(levels, kp.xy, level, size))
+                     self.descriptor.describe_levels(described, kp.xy, level, size))
         else:
-            descs = self.descriptor._describe_lafs(img, det.lafs(kp, level, ori), level, levels)
+            descs = self.descriptor._describe_lafs(img, det.lafs(kp, level, ori), level, described)
         return kp, descs * kp.mask[..., None].to(img.dtype), ori, level
 
     @torch.inference_mode()

@@ -9,20 +9,21 @@ from kornia_sobelnet.cli import main  # noqa: E402
 from kornia_sobelnet.export import OnnxSobelNetDesNet, export_onnx  # noqa: E402
 
 
-@pytest.mark.parametrize(("config", "image_scales", "upright"), [("fast", (1.0,), True), ("paper", (1.0,), True),
-                                                                ("fast", (1.0, 0.7071), True),
-                                                                ("fast", (1.0, 0.7071), False)])
-def test_onnx_matches_pytorch(tmp_path, graffiti, config, image_scales, upright):
+@pytest.mark.parametrize(("config", "image_scales", "upright", "describe_scale"),
+                         [("fast", (1.0,), True, 1.0), ("paper", (1.0,), True, 1.0), ("fast", (1.0, 0.7071), True, 1.0),
+                          ("fast", (1.0, 0.7071), False, 1.0), ("fast", (1.0, 0.7071), True, 0.7071),
+                          ("fast", (1.0,), False, 0.5)])
+def test_onnx_matches_pytorch(tmp_path, graffiti, config, image_scales, upright, describe_scale):
     torch.manual_seed(0)
     # integer peaks: with random weights the maps are nearly flat and the sub-pixel parabola amplifies the 1e-6
     # differences between the runtimes (score maps agree to ~1e-6, asserted below)
     feat = SobelNetDesNet(pretrained=False, config=config, num_features=500, nms_size=5, subpixel=False,
-                          desnet_precision="fp32", image_scales=image_scales,
+                          desnet_precision="fp32", image_scales=image_scales, describe_scale=describe_scale,
                           upright=upright).eval()  # the ONNX graphs are float32
     export_onnx(feat, tmp_path)
     ort_feat = OnnxSobelNetDesNet(tmp_path, num_features=500, nms_size=5, subpixel=False)
     assert ort_feat.conf["image_scales"] == feat.conf["image_scales"]  # read from extraction.json
-    assert ort_feat.conf["upright"] is upright
+    assert ort_feat.conf["upright"] is upright and ort_feat.conf["describe_scale"] == describe_scale
     for img in (graffiti[0][..., :240, :320], graffiti[1][..., 13:300, 7:450]):  # two sizes: dynamic H, W
         with torch.no_grad():
             torch.testing.assert_close(ort_feat._run(ort_feat.sobelnet, img), feat.sobelnet(img), atol=1e-5, rtol=0)

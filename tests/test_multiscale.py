@@ -8,6 +8,7 @@ from kornia_sobelnet import SobelNet, SobelNetDesNet
 from kornia_sobelnet.detector import (
     Keypoints,
     check_image_scales,
+    description_levels,
     detect_with_conf,
     detector_default_conf,
     image_levels,
@@ -193,6 +194,10 @@ def test_cli_rejects_bad_image_scales(capsys):
         with pytest.raises(SystemExit) as e:
             main(["extract", "x.png", "--out", "o", "--image-scales", arg])
         assert e.value.code == 2 and says in capsys.readouterr().err
+    for arg, says in [("half", "--describe-scale: not a number: 'half'"), ("1.5", "must be a number in (0, 1]")]:
+        with pytest.raises(SystemExit) as e:
+            main(["extract", "x.png", "--out", "o", "--describe-scale", arg])
+        assert e.value.code == 2 and says in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("border", [0, 4, 8, 16])
@@ -241,3 +246,83 @@ def test_from_pretrained_takes_the_scales_of_its_config(monkeypatch):
     assert SobelNetDesNet.from_pretrained(config="fast").conf["image_scales"] == (1.0, 0.5)
     assert SobelNetDesNet.from_pretrained(config="fast", image_scales=(1.0,)).conf["image_scales"] == (1.0,)
     assert SobelNetDesNet.from_pretrained().conf["image_scales"] == feature.CONFIG_IMAGE_SCALES[feature.DEFAULT_CONFIG]
+
+
+def test_description_levels_share_a_levels_image_and_keep_tiny_ones():
+    """``describe_scale`` c: level i is described on the image resized by c * scales[i], a level's own image where
+    the sizes agree (no second resize), resized from the smallest image at least as large otherwise; a size under
+    16 px keeps the level's own image; c = 1 is the levels themselves."""
+    img = torch.rand(1, 1, 100, 200)
+    levels = image_levels(img, (1.0, 0.7071))
+    assert description_levels(img, levels, (1.0, 0.7071), 1.0) is levels
+    out = description_levels(img, levels, (1.0, 0.7071), 0.7071)
+    assert [i for i, _ in out] == [0, 1] and out[0][1] is levels[1][1]
+    assert tuple(out[1][1].shape[-2:]) == (50, 100)  # 0.7071 * 0.7071 of 100 x 200
+    torch.testing.assert_close(out[1][1], torch.nn.functional.interpolate(
+        levels[1][1], size=(50, 100), mode="bilinear", antialias=True, align_corners=False))
+    tiny = torch.rand(1, 1, 24, 40)
+    small = image_levels(tiny, (1.0,))
+    assert description_levels(tiny, small, (1.0,), 0.5)[0][1] is small[0][1]  # 12 x 20 would be under 16 px
+
+
+@pytest.mark.parametrize("bad", [0.0, -0.5, 1.5, float("nan"), "half", True])
+def test_bad_describe_scale_names_the_problem(bad):
+    with pytest.raises(ValueError, match="describe_scale"):
+        SobelNetDesNet(pretrained=False, describe_scale=bad)
+
+
+@torch.inference_mode()
+@pytest.mark.parametrize(("scales", "c"), [((1.0, 0.7071), 0.7071), ((1.0,), 0.5), ((0.8, 0.5), 0.75)])
+def test_describe_scale_moves_the_descriptor_not_the_keypoints(scales, c):
+    """With ``describe_scale`` the keypoints, scores and LAFs are those of the same feature without it, and each
+    keypoint's descriptor is DesNet's on the image resized by c times its own level's scale, at its position
+    there; extract(), forward() and the kornia descriptor's own call agree; the DesNet's MACs are those of the
+    images it runs on."""
+    img = _textured()
+    torch.manual_seed(0)
+    plain = SobelNetDesNet(pretrained=False, num_features=300, image_scales=scales).eval()
+    coarse = SobelNetDesNet(pretrained=False, num_features=300, image_scales=scales, describe_scale=c,
+                            sobelnet=plain.sobelnet, desnet=plain.desnet).eval()
+    assert coarse.conf["describe_scale"] == c and coarse.descriptor.describe_scale == c
+    a, b = plain.extract(img[0]), coarse.extract(img[0])
+    for k in ("keypoints", "scores", "scales"):
+        torch.testing.assert_close(b[k], a[k], atol=0, rtol=0)
+    kp, level = coarse.detector.detect(img)
+    level = torch.zeros_like(kp.mask, dtype=torch.long) if level is None else level
+    n, size = len(b["keypoints"]), tuple(img.shape[-2:])
+    for i, im in description_levels(img, image_levels(img, scales), scales, c):  # its own test above
+        sel = (level[0] == i) & kp.mask[0]
+        assert bool(sel.any())
+        h, w = round(size[0] * c * scales[i]), round(size[1] * c * scales[i])
+        assert tuple(im.shape[-2:]) == (h, w)
+        pts = image_to_level_xy(kp.xy[:, sel], (h, w), size)
+        torch.testing.assert_close(b["descriptors"][sel[:n]], coarse.descriptor.describe(im, pts)[0],
+                                   atol=1e-4, rtol=1e-4)
+    assert not torch.allclose(b["descriptors"], a["descriptors"], atol=1e-3)
+    lafs, _, descs = coarse(img)
+    torch.testing.assert_close(descs[0, :n], b["descriptors"], atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(coarse.descriptor(img, lafs), descs, atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(lafs, plain(img)[0], atol=0, rtol=0)
+    sizes = {(round(120 * c * s), round(160 * c * s)) for s in scales}
+    assert coarse.macs(120, 160)["DesNet"] == sum(coarse.desnet.macs(h, w) for h, w in sizes)
+    assert coarse.macs(120, 160)["SobelNet"] == plain.macs(120, 160)["SobelNet"]
+
+
+def test_cli_and_bench_pass_the_describe_scale(tmp_path):
+    """``--describe-scale`` reaches the feature the commands build; the bench method ``sobelnet-ms-coarse-desc``
+    runs ``(1.0, 0.7071)`` described at 0.7071 and its result files record it."""
+    from types import SimpleNamespace
+
+    from kornia_sobelnet.bench.cli import run_meta
+    from kornia_sobelnet.bench.extractors import build_extractor, method_describe_scale, method_image_scales
+    from kornia_sobelnet.factory import build_feature
+
+    feat = build_feature(None, 64, 5, "cpu", say=lambda *_: None, describe_scale=0.5)
+    assert feat.descriptor.describe_scale == 0.5 and feat.conf["describe_scale"] == 0.5
+    ex = build_extractor("sobelnet-ms-coarse-desc", 64, nms_size=5)
+    assert ex.fn.feature.descriptor.describe_scale == 0.7071 == method_describe_scale("sobelnet-ms-coarse-desc")
+    assert ex.fn.feature.detector.conf["image_scales"] == (1.0, 0.7071) == method_image_scales(
+        "sobelnet-ms-coarse-desc")
+    meta = run_meta(SimpleNamespace(score_ratio=None), ["sobelnet", "sobelnet-ms-coarse-desc", "sift"])
+    assert meta["describe_scale"] == {"sobelnet-ms-coarse-desc": 0.7071}
+    assert "describe_scale" not in run_meta(SimpleNamespace(score_ratio=None), ["sobelnet", "sift"])

@@ -64,7 +64,7 @@ def run_meta(args, methods=()) -> dict:
     ``AVX2``, ``AVX512``, ...; speed ratios to peers move with it), and, for our methods, the DesNet precision that ran (``auto`` resolved), the
     ``image_scales`` each extracted at (``"0.75,0.5"``) and the detector's ``score_ratio`` of each."""
     from ..feature import native_cpu_bf16, resolve_precision
-    from .extractors import SOBELNET_METHODS, method_score_ratio
+    from .extractors import SOBELNET_METHODS, method_describe_scale, method_score_ratio
 
     amp = getattr(args, "precision", "fp32")
     cpu = torch.device("cpu")
@@ -75,11 +75,14 @@ def run_meta(args, methods=()) -> dict:
     scales = {m: image_scales_text(method_image_scales(m, getattr(args, "image_scales", None),
                                                        getattr(args, "upright", True)))
               for m in methods if m.startswith("sobelnet")}
+    described = {m: method_describe_scale(m) for m in methods  # recorded only where a method of ours sets it
+                 if m.startswith("sobelnet") and method_describe_scale(m) != 1.0}
     return {"command": getattr(args, "command", None), "date": time.strftime("%Y-%m-%d"),
             "torch": torch.__version__, "threads": getattr(args, "threads", torch.get_num_threads()),
             "cpu": platform.processor() or platform.machine(), "cpu_native_bf16": native_cpu_bf16(),
             "cpu_capability": cpu_capability(),
             "desnet_precision": precision, "image_scales": scales, "version": __version__,
+            **({"describe_scale": described} if described else {}),
             "score_ratio": {m: method_score_ratio(m, getattr(args, "score_ratio", None))
                             for m in methods if m.startswith("sobelnet")}}
 
@@ -465,7 +468,7 @@ def add_bench_parser(sub) -> None:
         p.add_argument("--image-scales", type=image_scales_arg, default=None, metavar="S[,S...]",
                        help="our methods detect and describe on the image resized by each scale (default: each "
                             "config's own, " + image_scales_text(default_image_scales())
-                            + " for the default; sobelnet-ms, sobelnet-ms-budget and "
+                            + " for the default; sobelnet-ms, sobelnet-ms-budget, sobelnet-ms-coarse-desc and "
                             "sobelnet-one-scale keep their own)")
         p.add_argument("--upright", type=upright_arg, default=True, metavar="true|false",
                        help="false: our methods (sobelnet*) as their rotation variant (default: true; the "

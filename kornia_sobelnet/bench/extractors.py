@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 __all__ = ["Features", "Extractor", "to_u8", "PeerUnavailable", "METHODS", "build_extractor", "DEFAULT_METHODS",
-           "method_image_scales"]
+           "method_image_scales", "method_describe_scale"]
 
 
 class PeerUnavailable(RuntimeError):
@@ -207,11 +207,12 @@ def _disk(n: int, **_) -> Callable:
 
 def _sobelnet(config: str | None, desnet_precision: str = "fp32", untrained: str | None = None,
               threads: str | None = "auto", fixed_scales: tuple[float, ...] | None = None,
-              fixed_upright: bool | None = None) -> Callable[..., Callable]:
+              fixed_upright: bool | None = None, describe_scale: float | None = None) -> Callable[..., Callable]:
     """SobelNet + DesNet of a named configuration (None: the package default); ``untrained``: ``"det:SEED"`` a
     randomly initialised SobelNet with the packaged DesNet, ``"all:SEED"`` both networks random; ``threads``: the
     feature's thread policy (``None``: torch's fixed setting); ``fixed_scales`` / ``fixed_upright``: this method's
-    ``image_scales`` / ``upright``, whatever ``--image-scales`` / ``--upright`` say."""
+    ``image_scales`` / ``upright``, whatever ``--image-scales`` / ``--upright`` say; ``describe_scale``: this
+    method's (:func:`~kornia_sobelnet.detector.description_levels`; None: the default, 1.0)."""
 
     def build(n: int, nms_size: int = 15, weights: str | None = None, precision: str = "fp32",
               image_scales: tuple[float, ...] | None = None, score_ratio: float | None = None, upright: bool = True,
@@ -231,12 +232,13 @@ def _sobelnet(config: str | None, desnet_precision: str = "fp32", untrained: str
                                   desnet_precision=dp, realtime=True, threads=threads,
                                   upright=upright,
                                   **({} if image_scales is None else {"image_scales": tuple(image_scales)}),
+                                  **({} if describe_scale is None else {"describe_scale": describe_scale}),
                                   **({} if score_ratio is None else {"score_ratio": score_ratio})).eval()
         else:
             feat = build_feature(weights, n, nms_size, "cpu", say=lambda *_: None, config=config,
                                  desnet_precision=dp, untrained=None if seed is None else int(seed),
                                  threads=threads, image_scales=image_scales, score_ratio=score_ratio,
-                                 upright=upright)
+                                 upright=upright, describe_scale=describe_scale)
         def fn(image):
             out = feat.extract(image)
             ori = out.get("orientations")
@@ -269,6 +271,8 @@ SOBELNET_METHODS: dict[str, tuple] = {
     "sobelnet-fixed-threads": (None, "fp32", None, None),  # the default without its thread policy (speed bench)
     "sobelnet-ms": (None, "fp32", None, "auto", (1.0, 0.7071)),  # + a coarser scale: wide baselines (docs/results.md)
     "sobelnet-ms-budget": (None, "fp32", None, "auto", (0.7071, 0.5)),  # a multi-scale set at the default's time
+    # keypoints found at full resolution and 0.7071, described on the image at 0.7071 and 0.5 (describe_scale)
+    "sobelnet-ms-coarse-desc": (None, "fp32", None, "auto", (1.0, 0.7071), None, 0.7071),
     "sobelnet-one-scale": (None, "fp32", None, "auto", (1.0,)),  # the default at one scale (the default to 0.6.3)
     "sobelnet-rot": (None, "fp32", None, "auto", None, False),  # the rotation variant (upright=False)
     "sobelnet-paper-rot": ("paper", "fp32", None, "auto", None, False),
@@ -284,6 +288,12 @@ def method_score_ratio(method: str, score_ratio: float | None = None) -> float:
     if score_ratio is not None:
         return float(score_ratio)
     return default_score_ratio(SOBELNET_METHODS.get(method, (None,))[0] or DEFAULT_CONFIG)
+
+
+def method_describe_scale(method: str) -> float:
+    """The ``describe_scale`` one of our methods extracts with: its own fixed value, else the default, 1.0."""
+    spec = SOBELNET_METHODS.get(method, ())
+    return float(spec[6]) if len(spec) > 6 and spec[6] is not None else 1.0
 
 
 def method_image_scales(method: str, image_scales: tuple[float, ...] | None = None, upright: bool = True

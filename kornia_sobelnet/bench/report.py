@@ -372,6 +372,8 @@ _DEFAULT_SCALES = str(default_image_scales())
 _DEFAULT_LABEL = f"**default** (`lite`, `image_scales={_DEFAULT_SCALES}`)"
 _ONE_SCALE_LABEL = "`lite`, `image_scales=(1.0,)` (one scale: the default to 0.6.3)"
 _COARSER_LABEL = "`lite`, `image_scales=(1.0, 0.7071)` (full resolution + a coarser scale)"
+_COARSE_DESC_LABEL = ("`lite`, `image_scales=(1.0, 0.7071)`, `describe_scale=0.7071` (found there, described on the "
+                      "image at 0.7071 and 0.5)")
 _OURS_AND_PEERS = (
     (_DEFAULT_LABEL, "sobelnet"),
     ("default, DesNet in bf16", "sobelnet-lite-bf16"),
@@ -423,6 +425,12 @@ def _speed_cols(source: str | None = None, times: str = "640x480 p50 / p90 ms", 
     """The 640x480 extraction columns of a speed source: p50 / p90 ms and the p50 ratio to SIFT in the same run."""
     return (Col(times, "640x480:extract:ms_per_image/640x480:extract:p90_ms", source=source),
             Col(ratio, "640x480:extract:ratio_to_sift", source=source))
+
+
+def _ratio_runs(a: str, b: str) -> tuple[Col, ...]:
+    """The p50 ratio to SIFT at both sizes in two speed runs of the same methods (sources ``a`` and ``b``)."""
+    return tuple(Col(f"{size} x SIFT (p50), run {run}", f"{size}:extract:ratio_to_sift", source=src)
+                 for size in ("640x480", "1280x960") for run, src in (("a", a), ("b", b)))
 
 
 _SPEED = (*_speed_cols(),
@@ -982,6 +990,10 @@ TABLES: dict[str, Table] = {
         Row("the same run resumed, step +12000 (0.6.11, shipped)", "val_homography_0611", "sobelnet"),
         Row("**the default** (0.6.12): the `lite` SobelNet's localisation fine-tune again, its own teacher, step +1500 "
             "(shipped)", "val_homography", "sobelnet"),
+        Row("the localisation fine-tune run twice more from 0.6.12's file, `locF` step +1500 (0.6.13, dropped)",
+            "val_lite_locF_1500", "sobelnet"),
+        Row("found at `(1.0, 0.7071)`, described at 0.7071 of it (`describe_scale=0.7071`, 0.6.13, an option: "
+            "over the default's time)", "val_coarse_desc", "sobelnet-ms-coarse-desc"),
         Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True),
         Row("ALIKED-t16", "val_homography_peers", "aliked-t16", peer=True)),
         (Col("%Rep@3", "rep"), Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
@@ -1087,6 +1099,21 @@ TABLES: dict[str, Table] = {
              "0.6.6's) at "
              "`lite`'s score_ratio of 0.6.7, 0.005; the other `lite` rows ran before them, "
              "at 0.01 (each source line names its score_ratio and the default's image_scales)."),
+    "coarse_description": Table((
+        Row(_DEFAULT_LABEL, "val_homography", "sobelnet", tag="_homography"),
+        Row(_ONE_SCALE_LABEL, "val_homography", "sobelnet-one-scale", tag="_homography"),
+        Row(_COARSE_DESC_LABEL, "val_coarse_desc", "sobelnet-ms-coarse-desc", tag="_coarse_desc"),
+        Row(_COARSER_LABEL, "val_homography", "sobelnet-ms", tag="_homography"),
+        Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True, tag="_homography")),
+        (Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
+         Col("viewpoint MMA@1 / @3", "mma1/mma3", split="v"),
+         Col("test %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="test{tag}{peers}"),
+         Col("SobelNet + DesNet GMACs", "640x480:SobelNet:gmacs/640x480:DesNet:gmacs", source="speed_coarse_desc_a"),
+         _speed_cols("speed_coarse_desc_a")[0], *_ratio_runs("speed_coarse_desc_a", "speed_coarse_desc_b")),
+        note="Validation benchmark (2048 keypoints, NMS 5, mutual NN, RANSAC 3 px), the test pairs in the same "
+             "protocol (reported, not used for any choice), and two `bench speed` runs of the five methods "
+             "(interleaved rounds, 2 threads, idle, the thread policy, SIFT in each run). 0.6.12's networks in "
+             "every row of ours."),
     "scale_sets": _scale_set_table(
         _SCALE_SETS, "_scales_", "the `lite` networks of 0.6.1-0.6.5 in every row (the scale sets were chosen "
         "before the 0.6.6 DesNet), score_ratio 0.01; `bench speed --methods sobelnet,sift --image-scales S "

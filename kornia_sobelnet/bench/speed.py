@@ -146,7 +146,7 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
     (and the peak RSS) are per job in both schedules. ``load`` busy processes (:func:`busy_load`) run during
     warm-up and timing. ``image_scales``: our methods' multi-scale option (the network rows then sum every
     scale's pass)."""
-    from ..detector import image_levels
+    from ..detector import description_levels, image_levels
     from ..feature import AUTOCAST_DTYPES
     from ..ops import to_gray_tensor
     from .extractors import SOBELNET_METHODS, PeerUnavailable, build_extractor
@@ -196,11 +196,15 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
             if feat is None:
                 continue
             gray = to_gray_tensor(image).to(device).repeat(batch, 1, 1, 1)
-            levels = image_levels(gray, feat.detector.conf["image_scales"])  # [(0, gray)] for one scale
+            scales = feat.detector.conf["image_scales"]
+            levels = image_levels(gray, scales)  # [(0, gray)] for one scale
+            # the images DesNet runs on: the levels, or coarser ones with describe_scale (once per distinct image)
+            described = list({id(im): (i, im) for i, im in description_levels(gray, levels, scales,
+                                                                              feat.descriptor.describe_scale)}.values())
             one = gray.new_zeros(batch, 1, 2)
             parts = {
                 "SobelNet": lambda feat=feat, levels=levels: [feat.sobelnet(im) for _, im in levels],
-                "DesNet": lambda feat=feat, levels=levels, one=one, size=tuple(gray.shape[-2:]): [
+                "DesNet": lambda feat=feat, levels=described, one=one, size=tuple(gray.shape[-2:]): [
                     feat.descriptor.describe_levels([(i, im)], one, torch.full_like(one[..., 0], i, dtype=torch.long),
                                                     size) for i, im in levels],
             }
