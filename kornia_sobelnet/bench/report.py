@@ -895,18 +895,23 @@ TABLES: dict[str, Table] = {
                         note="Batch 4, crops 240x320 of the shipped sample photos, 2 threads, the stages' default "
                              "configs, median of 20 steps outside a Trainer. The 0.4.0 rows: the same command with "
                              "0.4.0's `losses.py` and `data/sampling.py` in place."),
-    "equal_count": Table(tuple(Row(label, "val_equal_count", m) for label, m in (
-        (f"**default** (`image_scales={_DEFAULT_SCALES}`), 2048 keypoints", "sobelnet"),
-        ("default at RootSIFT's count on each image", "sobelnet@sift-count"),
-        ("`image_scales=(1.0,)` (the default to 0.6.3), 2048 keypoints", "sobelnet-one-scale"),
-        ("`image_scales=(1.0,)` at RootSIFT's count on each image", "sobelnet-one-scale@sift-count"),
-        ("`image_scales=(1.0, 0.7071)`, 2048 keypoints", "sobelnet-ms"),
-        ("`image_scales=(1.0, 0.7071)` at RootSIFT's count on each image", "sobelnet-ms@sift-count"),
-        ("OpenCV RootSIFT", "sift"))),
+    "equal_count": Table(tuple(Row(label, f"val_equal_count{tag}", m, tag=tag) for label, m, tag in (
+        (f"**default** (`image_scales={_DEFAULT_SCALES}`), 2048 keypoints", "sobelnet", ""),
+        ("default at RootSIFT's count on each image", "sobelnet@sift-count", ""),
+        ("`image_scales=(1.0,)` (the default to 0.6.3), 2048 keypoints", "sobelnet-one-scale", ""),
+        ("`image_scales=(1.0,)` at RootSIFT's count on each image", "sobelnet-one-scale@sift-count", ""),
+        ("`image_scales=(1.0, 0.7071)`, `describe_scale=0.7071`, 2048 keypoints", "sobelnet-ms-coarse-desc",
+         "_coarse_desc"),
+        ("`image_scales=(1.0, 0.7071)`, `describe_scale=0.7071` at RootSIFT's count on each image",
+         "sobelnet-ms-coarse-desc@sift-count", "_coarse_desc"),
+        ("`image_scales=(1.0, 0.7071)`, 2048 keypoints", "sobelnet-ms", ""),
+        ("`image_scales=(1.0, 0.7071)` at RootSIFT's count on each image", "sobelnet-ms@sift-count", ""),
+        ("OpenCV RootSIFT", "sift", ""))),
         (Col("validation %Rep@3", "rep"), Col("validation %MMA@1 / @3", "mma1/mma3"),
          Col("validation H@1 / @3", "h1/h3"),
-         Col("validation kpts", "kpts"), Col("test %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="test_equal_count"),
-         Col("test kpts", "kpts", source="test_equal_count")),
+         Col("validation kpts", "kpts"),
+         Col("test %MMA@1 / @3 / H@3", "mma1/mma3/h3", source="test_equal_count{tag}"),
+         Col("test kpts", "kpts", source="test_equal_count{tag}")),
         note="`bench homography --equal-count sift`: ours again with, on each image, only the best-scoring keypoints "
              "up to the number RootSIFT returned there (kpts: the shared-view count, as in every table). NMS 5 "
              "(ours), mutual NN, RANSAC 3 px."),
