@@ -30,8 +30,9 @@ from .ops import (
 from .sobelnet import SobelNet
 
 __all__ = ["Keypoints", "detect_keypoints", "detect_with_conf", "edge_like", "normalize_scores", "SobelNetDetector",
-           "detector_default_conf", "image_levels", "description_levels", "merge_levels", "detect_levels", "check_image_scales",
-           "check_upright", "check_detector_conf", "keypoint_laf_scales", "keypoint_orientations", "keypoint_lafs"]
+           "detector_default_conf", "image_levels", "description_levels", "merge_levels", "detect_levels",
+           "check_image_scales", "check_upright", "check_detector_conf", "keypoint_laf_scales", "keypoint_orientations",
+           "keypoint_lafs"]
 
 detector_default_conf: dict[str, Any] = {
     "num_features": 2048,  # top-k slots per image (paper: 5k for HPatches / FM-Bench, 20k for ETH)
@@ -335,7 +336,7 @@ def description_levels(image: torch.Tensor, levels: list[tuple[int, torch.Tensor
     made = {tuple(im.shape[-2:]): im for _, im in levels}
     out = []
     for i, im in levels:
-        size = scaled_size(h, w, describe_scale * (scales[i] if len(scales) > i else 1.0))
+        size = scaled_size(h, w, describe_scale * scales[i])
         if min(size) < min_image_size:
             out.append((i, im))
             continue

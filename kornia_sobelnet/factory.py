@@ -16,7 +16,8 @@ from .detector import check_image_scales
 from .feature import DEFAULT_CONFIG, SobelNetDesNet
 from .sobelnet import SobelNet
 
-__all__ = ["build_feature", "check_device", "describe_scale_arg", "image_scales_arg", "image_scales_text", "upright_arg", "sample_pair"]
+__all__ = ["build_feature", "check_device", "describe_scale_arg", "image_scales_arg", "image_scales_text",
+           "upright_arg", "sample_pair"]
 
 
 def check_device(device: str) -> torch.device:

@@ -428,13 +428,12 @@ class SobelNetDesNet(LocalFeature):
 
     def macs(self, height: int = 480, width: int = 640) -> dict[str, int]:
         """Multiply-accumulates of each network for one ``height x width`` image, summed over ``image_scales``
-        (DesNet: over the images that describe them, once per distinct image, :func:`description_levels`)."""
+        (DesNet: over the image that describes each level, :func:`description_levels`)."""
         img, scales = torch.empty(1, 1, height, width), self.detector.conf["image_scales"]
         levels = image_levels(img, scales)
-        described = {id(im): tuple(im.shape[-2:])
-                     for _, im in description_levels(img, levels, scales, self.descriptor.describe_scale)}
+        described = description_levels(img, levels, scales, self.descriptor.describe_scale)
         return {"SobelNet": sum(self.sobelnet.macs(*im.shape[-2:]) for _, im in levels),
-                "DesNet": sum(self.desnet.macs(h, w) for h, w in described.values())}
+                "DesNet": sum(self.desnet.macs(*im.shape[-2:]) for _, im in described)}
 
     @property
     def upright(self) -> bool:

@@ -61,8 +61,9 @@ def _report_skipped(skipped: dict[str, str]) -> str:
 def run_meta(args, methods=()) -> dict:
     """What a result file needs to be read without its log: the command, when, the package and torch versions,
     threads, the CPU's native bf16 and the vector instructions torch's CPU kernels use (``cpu_capability``:
-    ``AVX2``, ``AVX512``, ...; speed ratios to peers move with it), and, for our methods, the DesNet precision that ran (``auto`` resolved), the
-    ``image_scales`` each extracted at (``"0.75,0.5"``) and the detector's ``score_ratio`` of each."""
+    ``AVX2``, ``AVX512``, ...; speed ratios to peers move with it), and, for our methods, the DesNet precision
+    that ran (``auto`` resolved), the ``image_scales`` each extracted at (``"0.75,0.5"``), the ``describe_scale``
+    of those that set one and the detector's ``score_ratio`` of each."""
     from ..feature import native_cpu_bf16, resolve_precision
     from .extractors import SOBELNET_METHODS, method_describe_scale, method_score_ratio
 

@@ -590,11 +590,19 @@ def _rule_records(entry: dict) -> list[dict]:
     return out
 
 
+def _step_label(what: str, step: int | str, offset: int = 0) -> str:
+    """A snapshot's label: its run's description and its steps past the table's start; a run resumed from a
+    checkpoint ``offset`` steps before that start also names its own step."""
+    return f"{what}, step +{int(step) - offset}" + (f" (the run's step {step})" if offset else "")
+
+
 def _run_snapshot_rows(root: Path, start: Row, shipped_key: str | tuple[str, ...], runs: dict[str, str],
                        baselines: tuple[Row, ...] | None = None, prefix: str = "val_lite_",
-                       steps: dict[str, list[int]] | None = None) -> tuple[Row, ...]:
+                       steps: dict[str, list[int]] | None = None,
+                       offsets: dict[str, int] | None = None) -> tuple[Row, ...]:
     """``start``, then the snapshots of each fine-tuning run of ``runs`` (name -> its description), found as
-    ``docs/results/<prefix><run>_<step>.json`` (only the steps ``steps[run]`` where given); the one shipped.json
+    ``docs/results/<prefix><run>_<step>.json`` (only the steps ``steps[run]`` where given), labelled by
+    :func:`_step_label` (``offsets[run]``: the run's step at the start, default 0); the one shipped.json
     names (``"<run>_<step>"``, the first ``shipped`` of the ``shipped_key`` entries and the rules nested in them,
     :func:`_rule_records`) in bold; then ``baselines`` (default :data:`_SNAPSHOT_BASELINES`)."""
     entries = [_shipped(root).get(key, {}) for key in ((shipped_key,) if isinstance(shipped_key, str) else shipped_key)]
@@ -602,7 +610,7 @@ def _run_snapshot_rows(root: Path, start: Row, shipped_key: str | tuple[str, ...
                     if rule.get("shipped")), None)  # None: none shipped
 
     def label(run: str, st: int) -> str:
-        text = f"{runs[run]}, step +{st}"
+        text = _step_label(runs[run], st, (offsets or {}).get(run, 0))
         return f"**{text} (shipped)**" if shipped == f"{run}_{st}" else text
 
     return (start,) + tuple(Row(label(run, st), f"{prefix}{run}_{st}", "sobelnet")
@@ -636,16 +644,17 @@ def _lite_finetune_rows(root: Path) -> tuple[Row, ...]:
                               {run: f"{what} ({how})" for run, (what, how) in _FT_RUNS.items()})
 
 
-def _paired_rows(source: str, against: str, runs: dict[str, str] | None = None) -> Callable[[Path], tuple[Row, ...]]:
+def _paired_rows(source: str, against: str, runs: dict[str, str] | None = None,
+                 offsets: dict[str, int] | None = None) -> Callable[[Path], tuple[Row, ...]]:
     """The rows of a ``bench paired`` result file (``docs/results/<source>.json``), one per compared snapshot
     (``<run>_<step>``, the run described in ``runs``, name -> description; default what :data:`_FT_RUNS`'s runs
-    change), in the file's order."""
+    change; labelled as :func:`_run_snapshot_rows` labels them, ``offsets`` included), in the file's order."""
     runs = {run: what for run, (what, _) in _FT_RUNS.items()} if runs is None else runs
 
     def rows(root: Path) -> tuple[Row, ...]:
         names = json.loads((root / "docs" / "results" / f"{source}.json").read_text())["summary"]
-        return tuple(Row(f"{runs[n.split('_')[0]]}, step +{n.rsplit('_', 1)[1]}, minus {against}", source, n)
-                     for n in names)
+        return tuple(Row(f"{_step_label(runs[run], st, (offsets or {}).get(run, 0))}, minus {against}", source, n)
+                     for n in names for run, st in [n.rsplit("_", 1)])
     return rows
 
 
@@ -677,37 +686,23 @@ def _lite_localisation_0612_rows(root: Path) -> tuple[Row, ...]:
                               _baselines("val_homography_0611"))
 
 
-#: the localisation fine-tunes of the ``lite`` SobelNet from 0.6.12's file (0.6.13): name -> (what it runs, the
-#: run's step at 0.6.12's file: ``locE`` is ``locD`` resumed, so its steps count on from 1500)
-_LOC0613_RUNS = {"locE": ("`locD` resumed from its last checkpoint (teacher: 0.6.7's file, restored from it)", 1500),
-                 "locF": ("from the start, teacher: the start itself, seed 3", 0)}
-
-
-def _loc0613_label(name: str) -> str:
-    """A 0.6.13 localisation snapshot (``<run>_<step>``) by its steps past the start (and the run's own step)."""
-    run, step = name.rsplit("_", 1)
-    what, offset = _LOC0613_RUNS[run]
-    return f"{what}, step +{int(step) - offset}" + (f" (the run's step {step})" if offset else "")
+#: the localisation fine-tunes of the ``lite`` SobelNet from 0.6.12's file (0.6.13): name -> what it runs
+_LOC0613_RUNS = {"locE": "`locD` resumed from its last checkpoint (teacher: 0.6.7's file, restored from it)",
+                 "locF": "from the start, teacher: the start itself, seed 3"}
+#: each 0.6.13 run's step at 0.6.12's file: ``locE`` is ``locD`` resumed, so its steps count on from 1500
+_LOC0613_OFFSETS = {"locE": 1500}
 
 
 def _lite_localisation_0613_rows(root: Path) -> tuple[Row, ...]:
     """0.6.12's default (``val_homography``), then the snapshots of the two localisation fine-tunes of 0.6.13
     (``docs/results/val_lite_loc<E|F>_<step>.json``, the steps its rule planned), 0.6.11's DesNet in every row,
     then the baselines of 0.6.12's default run."""
-    rule = _shipped(root).get("sobelnet_lite_loc_runs_0613", {})
     start = Row("0.6.12's default: `sobelnet_lite.pth` of 0.6.12 (`locD` step 1500), the start of both runs",
                 "val_homography", "sobelnet")
-    shipped = rule.get("shipped")
-    snaps = tuple(Row(f"**{_loc0613_label(n)} (shipped)**" if n == shipped else _loc0613_label(n),
-                      f"val_lite_{n}", "sobelnet")
-                  for run, steps in rule.get("steps", {}).items() for n in (f"{run}_{st}" for st in steps))
-    return (start,) + snaps + _baselines("val_homography")
-
-
-def _lite_localisation_0613_paired_rows(root: Path) -> tuple[Row, ...]:
-    """The rows of ``paired_lite_loc_0613``: each snapshot minus 0.6.12's default."""
-    names = json.loads((root / "docs" / "results" / "paired_lite_loc_0613.json").read_text())["summary"]
-    return tuple(Row(f"{_loc0613_label(n)}, minus 0.6.12's default", "paired_lite_loc_0613", n) for n in names)
+    return _run_snapshot_rows(root, start, "sobelnet_lite_loc_runs_0613", _LOC0613_RUNS,
+                              _baselines("val_homography"),
+                              steps=_shipped(root).get("sobelnet_lite_loc_runs_0613", {}).get("steps"),
+                              offsets=_LOC0613_OFFSETS)
 
 
 #: the fine-tunes of the ``lite`` DesNet at 0.6.8's level ratio (0.6.9): name -> what it runs
@@ -1023,8 +1018,9 @@ TABLES: dict[str, Table] = {
     "lite_localisation_0613": Table(_lite_localisation_0613_rows, _SNAPSHOT_COLS,
                                     note=_at_default_0_6_8("the rule", "0.6.11's `desnet_lite.pth`",
                                                            "docs/results/shipped.json")),
-    "lite_localisation_0613_paired": Table(_lite_localisation_0613_paired_rows, _PAIRED_COLS, precision_col=False,
-                                           note=f"{_PAIRED_NOTE}."),
+    "lite_localisation_0613_paired": Table(_paired_rows("paired_lite_loc_0613", "0.6.12's default", _LOC0613_RUNS,
+                                                        _LOC0613_OFFSETS),
+                                           _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
     "lite_finetune_068": Table(_lite_finetune_068_rows, _SNAPSHOT_COLS, note=_at_default_0_6_8("the rule")),
     "lite_finetune_068_paired": Table(_paired_rows("paired_lite_ft_068", "0.6.8's default", _FT068_RUNS),
                                       _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),

@@ -198,9 +198,8 @@ def run_speed(methods: list[str], sizes: list[tuple[int, int]], num_features: in
             gray = to_gray_tensor(image).to(device).repeat(batch, 1, 1, 1)
             scales = feat.detector.conf["image_scales"]
             levels = image_levels(gray, scales)  # [(0, gray)] for one scale
-            # the images DesNet runs on: the levels, or coarser ones with describe_scale (once per distinct image)
-            described = list({id(im): (i, im) for i, im in description_levels(gray, levels, scales,
-                                                                              feat.descriptor.describe_scale)}.values())
+            # the image DesNet runs on for each level: the level itself, or a coarser one with describe_scale
+            described = description_levels(gray, levels, scales, feat.descriptor.describe_scale)
             one = gray.new_zeros(batch, 1, 2)
             parts = {
                 "SobelNet": lambda feat=feat, levels=levels: [feat.sobelnet(im) for _, im in levels],
