@@ -1105,6 +1105,8 @@ TABLES: dict[str, Table] = {
         Row(_ONE_SCALE_LABEL, "val_homography", "sobelnet-one-scale", tag="_homography"),
         Row(_COARSE_DESC_LABEL, "val_coarse_desc", "sobelnet-ms-coarse-desc", tag="_coarse_desc"),
         Row(_COARSER_LABEL, "val_homography", "sobelnet-ms", tag="_homography"),
+        Row("untrained (both networks random, seed 0)", "val_homography", "sobelnet-random", tag="_homography"),
+        Row("`paper` configuration", "val_homography_peers", "sobelnet-paper", peer=True, tag="_homography"),
         Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True, tag="_homography")),
         (Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
          Col("viewpoint MMA@1 / @3", "mma1/mma3", split="v"),
@@ -1114,7 +1116,8 @@ TABLES: dict[str, Table] = {
         note="Validation benchmark (2048 keypoints, NMS 5, mutual NN, RANSAC 3 px), the test pairs in the same "
              "protocol (reported, not used for any choice), and two `bench speed` runs of the five methods "
              "(interleaved rounds, 2 threads, idle, the thread policy, SIFT in each run). 0.6.12's networks in "
-             "every row of ours."),
+             "every trained row of ours; the untrained and `paper` rows were not in these speed runs (the "
+             "untrained networks take the default's time; `paper`'s: \"Speed\")."),
     "scale_sets": _scale_set_table(
         _SCALE_SETS, "_scales_", "the `lite` networks of 0.6.1-0.6.5 in every row (the scale sets were chosen "
         "before the 0.6.6 DesNet), score_ratio 0.01; `bench speed --methods sobelnet,sift --image-scales S "
