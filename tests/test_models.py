@@ -467,5 +467,30 @@ class TestFactoredDesNetLayers:
         assert bool((e > 0.999).all())
         with pytest.raises(ValueError, match="differ in channels"):
             factored_start(DesNet(config="paper"), DesNet(config="lite"))
-        with pytest.raises(ValueError, match="has a factored layer"):
-            factored_start(DesNet(config="lite"), DesNet(config="lite"))
+        with pytest.raises(ValueError, match="cannot be unfactored"):
+            factored_start(DesNet(config="lite"), DesNet(config="fast"))
+
+    def test_more_layers_factored_from_a_factored_desnet(self, tmp_path):
+        from kornia_sobelnet.training.factor import factored_layers, factored_start, main, rank1_factors
+        from kornia_sobelnet.weights import save_weights
+
+        torch.manual_seed(0)
+        lite = DesNet(config="lite")
+        layers = factored_layers(lite.conf["layers"], [4, 6])
+        assert [len(layer) == 4 and layer[3] == 1 for layer in layers] == [False, True, False, True, False, True, True]
+        more = factored_start(lite, DesNet(config="lite", layers=layers))
+        src = [m for m in lite.net if isinstance(m, torch.nn.Conv2d)]
+        dst = [m for m in more.net if isinstance(m, torch.nn.Conv2d)]
+        # lite: c0 | dw1 pw1 | c2 | c3 | c4 | c5 | dw6 pw6; more: c0 | dw1 pw1 | c2 | dw3 pw3 | c4 | dw5 pw5 | dw6 pw6
+        for i, j in [(0, 0), (1, 1), (2, 2), (3, 3), (5, 6), (7, 9), (8, 10)]:  # plain and factored layers: copied
+            assert torch.equal(dst[j].weight, src[i].weight)
+        d, p, _ = rank1_factors(src[4].weight)  # layer 4 (32 -> 32): its rank-1 part, and its bias
+        assert torch.equal(dst[4].weight, d) and torch.equal(dst[5].weight, p) and torch.equal(dst[5].bias, src[4].bias)
+        with pytest.raises(ValueError, match="layer numbers 1..7"):
+            factored_layers(lite.conf["layers"], [8])
+        save_weights(tmp_path / "lite.pth", lite.state_dict(), lite.conf)
+        assert main([str(tmp_path / "lite.pth"), str(tmp_path / "more.pth"), "--factor", "4,6"]) == 0
+        again = DesNet.from_pretrained(tmp_path / "more.pth")
+        assert again.conf["layers"] == layers and again.macs() < lite.macs() / 1.9
+        with pytest.raises(SystemExit):
+            main([str(tmp_path / "lite.pth"), str(tmp_path / "x.pth"), "--factor", "9"])
