@@ -705,6 +705,41 @@ def _lite_localisation_0613_rows(root: Path) -> tuple[Row, ...]:
                               offsets=_LOC0613_OFFSETS)
 
 
+#: the ``lite`` DesNet with more factored layers (0.6.14): name -> what it factors
+_FACTORED0614_RUNS = {"f46": "layers 4 and 6 factored (0.31 DesNet GMACs at 640x480)",
+                      "f4": "layer 4 factored (0.46 GMACs)"}
+
+
+def _factored_0614_steps(root: Path) -> dict[str, list[int]] | None:
+    """The steps the rule ``desnet_lite_factored_runs_0614`` evaluates (``evaluated`` where a run stopped before its
+    planned last step, else ``steps``)."""
+    rule = _shipped(root).get("desnet_lite_factored_runs_0614", {})
+    return rule.get("evaluated") or rule.get("steps")
+
+
+def _desnet_factored_0614_rows(root: Path) -> tuple[Row, ...]:
+    """0.6.12's default (``val_homography``: 0.6.11's DesNet, 0.61 GMACs), then the snapshots of the two runs with
+    more factored layers (``docs/results/val_desnet_<f46|f4>_<step>.json``), then the baselines of 0.6.12's
+    default run."""
+    start = Row("0.6.12's default: `desnet_lite.pth` of 0.6.11 (0.61 GMACs), the start of both runs",
+                "val_homography", "sobelnet")
+    return _run_snapshot_rows(root, start, "desnet_lite_factored_runs_0614", _FACTORED0614_RUNS,
+                              _baselines("val_homography"), prefix="val_desnet_", steps=_factored_0614_steps(root))
+
+
+def _factored_0614_speed_rows(root: Path) -> tuple[Row, ...]:
+    """The default and the last evaluated snapshot of each factored run, each with its two ``bench speed`` runs
+    (``speed_factored0614_<default|f46|f4>_<a|b>``), then RootSIFT (its 1.00 from the default's runs)."""
+    steps = _factored_0614_steps(root) or {}
+    sets = (("0.6.12's default (`desnet_lite.pth` of 0.6.11)", "val_homography", "default"),
+            *((f"{what}, step +{max(steps[run])}", f"val_desnet_{run}_{max(steps[run])}", run)
+              for run, what in _FACTORED0614_RUNS.items() if run in steps))
+    return tuple(Row(label, source, "sobelnet", tag=f"_factored0614_{tag}", tag_method="sobelnet")
+                 for label, source, tag in sets) + (
+        Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True, tag="_factored0614_default",
+            tag_method="sift"),)
+
+
 #: the fine-tunes of the ``lite`` DesNet at 0.6.8's level ratio (0.6.9): name -> what it runs
 _FT068_RUNS = {"ftD": "the cross-level circle loss at 0.6.8's level ratio (`model.cross_level=0.5952`)",
                "ftE": "the control: the shipped ratio (`model.cross_level=0.6667`), the same steps"}
@@ -1021,6 +1056,21 @@ TABLES: dict[str, Table] = {
     "lite_localisation_0613_paired": Table(_paired_rows("paired_lite_loc_0613", "0.6.12's default", _LOC0613_RUNS,
                                                         _LOC0613_OFFSETS),
                                            _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
+    "desnet_factored_0614": Table(_desnet_factored_0614_rows, _SNAPSHOT_COLS,
+                                  note=_at_default_0_6_8("the rule", "0.6.12's `sobelnet_lite.pth`",
+                                                         "docs/results/shipped.json")),
+    "desnet_factored_0614_paired": Table(_paired_rows("paired_desnet_factored_0614", "0.6.12's default",
+                                                      _FACTORED0614_RUNS),
+                                         _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
+    "desnet_factored_0614_speed": Table(
+        _factored_0614_speed_rows, _SCALE_SET_COLS,
+        note="Validation benchmark (2048 keypoints, NMS 5, mutual NN, RANSAC 3 px), 0.6.12's SobelNet in every row of "
+             "ours; `bench speed --methods sobelnet,sift --repeats 30` (2 threads, idle, the thread policy; "
+             "`--weights` of the snapshot for a run's row), two runs per network (a: the default, f46, f4 in turn; "
+             "then b), each with SIFT in the same run. The rule (docs/results/shipped.json): among the rows whose "
+             "p50 and p90 are at most 0.5x SIFT's at both sizes in both runs, the highest mean of MMA@1, MMA@3 and "
+             "H@3 ships (a run's row also needs a paired mean of the three at least -1.0 against the default); "
+             "none: the default stays."),
     "lite_finetune_068": Table(_lite_finetune_068_rows, _SNAPSHOT_COLS, note=_at_default_0_6_8("the rule")),
     "lite_finetune_068_paired": Table(_paired_rows("paired_lite_ft_068", "0.6.8's default", _FT068_RUNS),
                                       _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
