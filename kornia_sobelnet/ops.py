@@ -89,6 +89,27 @@ def _binomial_blur5(image: torch.Tensor) -> torch.Tensor:
     return y.mul_(1.0 / 256.0)
 
 
+def _half_level(image: torch.Tensor) -> torch.Tensor:
+    """:func:`_binomial_blur5` then the bilinear resize to exactly half of an image with even sides, computed only
+    at the output pixels: at half size each output pixel is the mean of the blurred pixels ``2i`` and ``2i + 1`` on
+    each axis (``align_corners=False``), so the two steps are one separable 6-tap filter ``[1, 5, 10, 10, 5, 1] / 32``
+    at stride 2 (the same numbers to float rounding, tested), rows first (whole contiguous rows) and then columns, on
+    half and a quarter of the pixels instead of the whole image twice: the ``lite`` SobelNet's 1/2 level."""
+    h, w = image.shape[-2:]
+    p = F.pad(image, (2, 2, 2, 2), mode="reflect")
+
+    def row(k: int) -> torch.Tensor:
+        return p[..., k : k + h - 1 : 2, :]
+
+    y = (row(0) + row(5)).add_(row(1) + row(4), alpha=5.0).add_(row(2) + row(3), alpha=10.0)
+
+    def col(k: int) -> torch.Tensor:
+        return y[..., :, k : k + w - 1 : 2]
+
+    x = (col(0) + col(5)).add_(col(1) + col(4), alpha=5.0).add_(col(2) + col(3), alpha=10.0)
+    return x.mul_(1.0 / 1024.0)
+
+
 def pyramid_level_size(side: int, scale: float) -> int:
     """Side of the :func:`image_pyramid` level ``scale`` for an image side ``side`` (kornia's pyrdown rule)."""
     return _pyrdown_size(side, 1.0 / scale)
@@ -106,8 +127,9 @@ def image_pyramid(image: torch.Tensor, scales: Sequence[float]) -> list[torch.Te
 
     Each level equals :func:`kornia.geometry.transform.pyrdown` of the full-resolution image with
     ``factor = 1 / scale`` (a 5x5 binomial blur, then a bilinear resize; tested to float rounding). pyrdown blurs
-    with the same kernel whatever the factor, so the blur is computed once (separably) and resized to every level.
-    A scale of 1 returns the image itself.
+    with the same kernel whatever the factor, so the blur is computed once (separably) and resized to every level;
+    a 1/2 level of an even-sided image when no other level needs the blur (the ``lite`` SobelNet's levels
+    ``(1, 1/2)``) is computed at its own pixels only (:func:`_half_level`). A scale of 1 returns the image itself.
 
     Args:
         image: images to downscale.
@@ -122,6 +144,9 @@ def image_pyramid(image: torch.Tensor, scales: Sequence[float]) -> list[torch.Te
     for s in scales:
         if math.isclose(s, 1.0):
             levels.append(image)
+            continue
+        if s == 0.5 and blurred is None and h % 2 == 0 and w % 2 == 0 and not graph_capture():
+            levels.append(_half_level(image))  # only the output pixels of the blur (the lite SobelNet's 1/2 level)
             continue
         if blurred is None:
             blurred = _binomial_blur5(image)

@@ -475,10 +475,11 @@ class TestFactoredDesNetLayers:
         from kornia_sobelnet.weights import save_weights
 
         torch.manual_seed(0)
-        lite = DesNet(config="lite")
+        # 0.6.0-0.6.13's lite DesNet: layers 2 and 7 factored
+        lite = DesNet(layers=((16, 3, 2), (16, 3, 1, 1), (32, 3, 2), (32, 3, 1), (64, 3, 2), (64, 3, 1), (128, 3, 1, 1)))
         layers = factored_layers(lite.conf["layers"], [4, 6])
         assert [len(layer) == 4 and layer[3] == 1 for layer in layers] == [False, True, False, True, False, True, True]
-        more = factored_start(lite, DesNet(config="lite", layers=layers))
+        more = factored_start(lite, DesNet(layers=layers))
         src = [m for m in lite.net if isinstance(m, torch.nn.Conv2d)]
         dst = [m for m in more.net if isinstance(m, torch.nn.Conv2d)]
         # lite: c0 | dw1 pw1 | c2 | c3 | c4 | c5 | dw6 pw6; more: c0 | dw1 pw1 | c2 | dw3 pw3 | c4 | dw5 pw5 | dw6 pw6
@@ -489,7 +490,8 @@ class TestFactoredDesNetLayers:
         with pytest.raises(ValueError, match="layer numbers 1..7"):
             factored_layers(lite.conf["layers"], [8])
         save_weights(tmp_path / "lite.pth", lite.state_dict(), lite.conf)
-        assert main([str(tmp_path / "lite.pth"), str(tmp_path / "more.pth"), "--factor", "4,6"]) == 0
+        args = [str(tmp_path / "lite.pth"), str(tmp_path / "more.pth"), "--config", "fast", "--factor", "2,4,6,7"]
+        assert main(args) == 0  # fast's layers with 2, 4, 6 and 7 factored: the same network
         again = DesNet.from_pretrained(tmp_path / "more.pth")
         assert again.conf["layers"] == layers and again.macs() < lite.macs() / 1.9
         with pytest.raises(SystemExit):

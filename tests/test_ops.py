@@ -54,6 +54,19 @@ class TestImagePyramid:
             assert lv.shape == ref.shape
             torch.testing.assert_close(lv, ref, atol=1e-6, rtol=0)  # the separable blur rounds differently
 
+    @pytest.mark.parametrize("hw", [(480, 640), (404, 538), (16, 18), (33, 47), (34, 47)])
+    def test_the_half_level_alone_equals_kornia_pyrdown(self, hw):
+        """``(1.0, 0.5)`` (the lite SobelNet): even sides take the 6-tap stride-2 filter at the output pixels only,
+        odd ones the blur and the resize; both equal pyrdown by 2, and the autograd graph reaches the image."""
+        img = torch.rand(2, 1, *hw, requires_grad=True)
+        half = image_pyramid(img, (1.0, 0.5))[1]
+        ref = pyrdown(img, border_type="reflect", align_corners=False, factor=2.0)
+        assert half.shape == ref.shape
+        torch.testing.assert_close(half, ref, atol=1e-6, rtol=0)
+        (grad,) = torch.autograd.grad(half.sum(), img)
+        (ref_grad,) = torch.autograd.grad(ref.sum(), img)
+        torch.testing.assert_close(grad, ref_grad, atol=1e-5, rtol=0)
+
 
 class TestStrictLocalMaxima:
     @pytest.mark.parametrize("k", [3, 5, 7, 15])
