@@ -475,7 +475,7 @@ class TestFactoredDesNetLayers:
         from kornia_sobelnet.weights import save_weights
 
         torch.manual_seed(0)
-        # 0.6.0-0.6.13's lite DesNet: layers 2 and 7 factored
+        # the lite DesNet's layers (0.6.0-): 2 and 7 factored
         lite = DesNet(layers=((16, 3, 2), (16, 3, 1, 1), (32, 3, 2), (32, 3, 1), (64, 3, 2), (64, 3, 1), (128, 3, 1, 1)))
         layers = factored_layers(lite.conf["layers"], [4, 6])
         assert [len(layer) == 4 and layer[3] == 1 for layer in layers] == [False, True, False, True, False, True, True]

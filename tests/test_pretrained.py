@@ -272,6 +272,8 @@ def test_the_0_6_11_longer_desnet_schedules_ship_only_by_their_rule():
     assert repl["shipped"] == (cand if later[cand]["all"]["mean3"]["lo"] > 0 else None)
     packaged = importlib.resources.files("kornia_sobelnet").joinpath("weights", "desnet_lite.pth")
     digest = hashlib.sha256(packaged.read_bytes()).hexdigest()
+    if shipped["desnet_lite_factored_runs_0614"]["shipped"]:  # a later rule replaced the file (0.6.14)
+        return
     if repl["shipped"]:  # its own run's step: counted from its warm start, the snapshot the rule shipped
         start = int(rule["shipped"].rsplit("_", 1)[1])
         assert load_weights("desnet_lite")["step"] == int(repl["shipped"].rsplit("_", 1)[1]) - start
@@ -366,3 +368,54 @@ def test_default_image_scales_are_what_their_rules_pick():
     assert sorted(rechecked) == sorted(s for s, ok in held.items() if ok)  # the candidates the rule named
     chosen = json.loads((RESULTS / "shipped.json").read_text())["image_scales_0611"]["chosen"]
     assert max(rechecked, key=rechecked.get) == default_image_scales() == tuple(float(s) for s in chosen.split(","))
+
+
+def test_the_0_6_14_factored_desnets_ship_only_by_their_rule():
+    """The two DesNets with more factored layers of 0.6.14 (``f46``: layers 4 and 6, ``f4``: layer 4): every
+    evaluated snapshot measured on validation and paired against 0.6.12's default; each network timed in two speed
+    runs with SIFT (the snapshot's folder in the command); and what shipped.json records as shipped is what the rule
+    gives from the committed files: among the default and the snapshots whose p50 and p90 are at most 0.5x SIFT's at
+    both sizes in both runs (a snapshot also within 1.0 point of the default's paired mean of MMA@1, MMA@3 and H@3),
+    the highest validation mean of the three; the packaged DesNet is that snapshot (sha256), else 0.6.11's file."""
+    import hashlib
+    import importlib.resources
+    import json
+
+    from kornia_sobelnet.bench.report import _lookup
+
+    def load(name):
+        return json.loads((RESULTS / f"{name}.json").read_text())
+
+    def mean3(source):
+        s = load(source)["summary"]["sobelnet"]["all"]
+        return (s["mma1"] + s["mma3"] + s["h3"]) / 3
+
+    def holds(tag):
+        ratios = []
+        for run in ("a", "b"):
+            speed = load(f"speed_factored0614_{tag}_{run}")
+            ratios += [_lookup(speed, "sobelnet", "all", f"{size}:extract:{k}")
+                       for size in ("640x480", "1280x960") for k in ("ratio_to_sift", "p90_ratio_to_sift")]
+            yield speed["meta"]["command"]
+        assert None not in ratios and len(ratios) == 8, tag
+        yield max(ratios) <= 0.5
+
+    rule = json.loads((RESULTS / "shipped.json").read_text())["desnet_lite_factored_runs_0614"]
+    steps = rule.get("evaluated") or rule["steps"]
+    paired = load("paired_desnet_factored_0614")["summary"]
+    planned = [f"{r}_{s}" for r in rule["runs"] for s in steps[r]]
+    assert sorted(paired) == sorted(planned)  # every evaluated snapshot paired, nothing else
+    *commands, ok = holds("default")
+    assert all("--weights" not in c for c in commands)
+    means = {None: mean3("val_homography")} if ok else {}
+    for run in rule["runs"]:
+        *commands, ok = holds(run)
+        assert all(f"--weights runs/w_{run}_{max(steps[run])}" in c for c in commands)  # the run's last snapshot
+        for st in steps[run]:
+            name = f"{run}_{st}"
+            if ok and paired[name]["all"]["mean3"]["mean"] >= -1.0:
+                means[name] = mean3(f"val_desnet_{name}")
+    assert rule["shipped"] == (max(means, key=means.get) if means else None)
+    packaged = importlib.resources.files("kornia_sobelnet").joinpath("weights", "desnet_lite.pth")
+    digest = hashlib.sha256(packaged.read_bytes()).hexdigest()
+    assert digest == (rule["shipped_sha256"] if rule["shipped"] else rule["start_desnet"].split("sha256 ")[1][:64])

@@ -1029,6 +1029,10 @@ TABLES: dict[str, Table] = {
             "val_lite_locF_1500", "sobelnet"),
         Row("found at `(1.0, 0.7071)`, described at 0.7071 of it (`describe_scale=0.7071`, 0.6.13, an option: "
             "over the default's time)", "val_coarse_desc", "sobelnet-ms-coarse-desc"),
+        Row("a cheaper DesNet: 0.6.11's with layers 4 and 6 factored, step +6750 (0.6.14, dropped: over the budget)",
+            "val_desnet_f46_6750", "sobelnet"),
+        Row("a cheaper DesNet: layer 4 factored, step +6000 (0.6.14, dropped: over the budget)", "val_desnet_f4_6000",
+            "sobelnet"),
         Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True),
         Row("ALIKED-t16", "val_homography_peers", "aliked-t16", peer=True)),
         (Col("%Rep@3", "rep"), Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
@@ -1293,6 +1297,15 @@ TABLES: dict[str, Table] = {
     "speed_budget": _speed_budget_table("speed_budget", _BUDGET_NOTE),
     "speed_budget_0613": _speed_budget_table("speed_budget_0613", f"{_BUDGET_NOTE} The same command again with 0.6.13 "
                                              "(0.6.12's networks: the architecture of 0.6.6)."),
+    "pyramid_0614": Table(tuple(Row(f"{what}, run {run}", f"speed_pyr0614_{tag}_{run}", "sobelnet")
+                                for run in ("a", "b") for what, tag in (
+                                    ("0.6.13's 1/2 level (the 5x5 blur of the image, then the resize)", "old"),
+                                    ("the 1/2 level at its own pixels (`ops._half_level`)", "new"))),
+                          _SPEED, precision_col=True,
+                          note="The default (0.6.12's networks) in four `bench speed --methods sobelnet,sift "
+                               "--repeats 30` runs (2 threads, idle, the thread policy), in the order old a, new a, "
+                               "old b, new b: the old rows from a checkout of the commit before the change, each "
+                               "with SIFT in the same run."),
     "speed_load": Table(_rows("speed_load1", tuple(r for r in _SPEED_ROWS if r[1] != "sobelnet-fast") + _CONTROL_ROWS),
                         _SPEED, precision_col=True,
                         note="One busy background process (`--load 1`)."),
