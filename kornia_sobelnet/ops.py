@@ -141,12 +141,15 @@ def image_pyramid(image: torch.Tensor, scales: Sequence[float]) -> list[torch.Te
     """
     levels, blurred = [], None
     h, w = image.shape[-2:]
+    # the blur's own pixels are needed only for a level other than 1 and an exact 1/2 of even sides
+    half_alone = (h % 2 == 0 and w % 2 == 0 and not graph_capture()
+                  and all(math.isclose(s, 1.0) or s == 0.5 for s in scales))
     for s in scales:
         if math.isclose(s, 1.0):
             levels.append(image)
             continue
-        if s == 0.5 and blurred is None and h % 2 == 0 and w % 2 == 0 and not graph_capture():
-            levels.append(_half_level(image))  # only the output pixels of the blur (the lite SobelNet's 1/2 level)
+        if half_alone:
+            levels.append(_half_level(image))
             continue
         if blurred is None:
             blurred = _binomial_blur5(image)

@@ -328,6 +328,15 @@ def test_lite_score_ratio_is_what_its_rule_picks():
     assert shipped["sobelnet"] == CONFIG_SCORE_RATIO["lite"]  # the default's result files ran at it
 
 
+def _budget_ratios(speed: dict, method: str = "sobelnet") -> list:
+    """``method``'s p50 and p90 ratios to SIFT at 640x480 and 1280x960 in one ``bench speed`` result (None where
+    absent): what the speed budget's rules compare with 0.5."""
+    from kornia_sobelnet.bench.report import _lookup
+
+    return [_lookup(speed, method, "all", f"{size}:extract:{k}")
+            for size in ("640x480", "1280x960") for k in ("ratio_to_sift", "p90_ratio_to_sift")]
+
+
 def test_default_image_scales_are_what_their_rules_pick():
     """The default's image scales are the rules' pick from the committed re-checks (docs/results.md, "The default's
     image scales"). 0.6.8's: the highest mean of MMA@1, MMA@3 and H@3 among the sets whose p50 and p90 are at most
@@ -335,7 +344,7 @@ def test_default_image_scales_are_what_their_rules_pick():
     budget in 0.6.8's runs, each measured on validation at the set it names, and the highest mean among them."""
     import json
 
-    from kornia_sobelnet.bench.report import _SCALE_SETS_068, _SCALE_SETS_0611, _lookup
+    from kornia_sobelnet.bench.report import _SCALE_SETS_068, _SCALE_SETS_0611
     from kornia_sobelnet.feature import default_image_scales
 
     def load(name):
@@ -353,8 +362,7 @@ def test_default_image_scales_are_what_their_rules_pick():
         for run in ("a", "b"):
             speed = load(f"speed_scales068_{tag}_{run}")
             assert speed["meta"]["image_scales"]["sobelnet"] == tag.replace("_", ",")  # it timed the set it names
-            ratios += [_lookup(speed, "sobelnet", "all", f"{size}:extract:{k}")
-                       for size in ("640x480", "1280x960") for k in ("ratio_to_sift", "p90_ratio_to_sift")]
+            ratios += _budget_ratios(speed)
         assert None not in ratios and len(ratios) == 8, tag
         held[scales] = max(ratios) <= 0.5
     assert len(means) == 12 and any(held.values()) and not all(held.values())  # the rule had something to choose
@@ -381,8 +389,6 @@ def test_the_0_6_14_factored_desnets_ship_only_by_their_rule():
     import importlib.resources
     import json
 
-    from kornia_sobelnet.bench.report import _lookup
-
     def load(name):
         return json.loads((RESULTS / f"{name}.json").read_text())
 
@@ -390,26 +396,23 @@ def test_the_0_6_14_factored_desnets_ship_only_by_their_rule():
         s = load(source)["summary"]["sobelnet"]["all"]
         return (s["mma1"] + s["mma3"] + s["h3"]) / 3
 
-    def holds(tag):
-        ratios = []
-        for run in ("a", "b"):
-            speed = load(f"speed_factored0614_{tag}_{run}")
-            ratios += [_lookup(speed, "sobelnet", "all", f"{size}:extract:{k}")
-                       for size in ("640x480", "1280x960") for k in ("ratio_to_sift", "p90_ratio_to_sift")]
-            yield speed["meta"]["command"]
+    def holds(tag) -> tuple[list[str], bool]:
+        """The two speed runs' commands, and whether every p50 / p90 ratio to SIFT in them is at most 0.5."""
+        runs = [load(f"speed_factored0614_{tag}_{run}") for run in ("a", "b")]
+        ratios = [r for speed in runs for r in _budget_ratios(speed)]
         assert None not in ratios and len(ratios) == 8, tag
-        yield max(ratios) <= 0.5
+        return [speed["meta"]["command"] for speed in runs], max(ratios) <= 0.5
 
     rule = json.loads((RESULTS / "shipped.json").read_text())["desnet_lite_factored_runs_0614"]
     steps = rule.get("evaluated") or rule["steps"]
     paired = load("paired_desnet_factored_0614")["summary"]
     planned = [f"{r}_{s}" for r in rule["runs"] for s in steps[r]]
     assert sorted(paired) == sorted(planned)  # every evaluated snapshot paired, nothing else
-    *commands, ok = holds("default")
+    commands, ok = holds("default")
     assert all("--weights" not in c for c in commands)
     means = {None: mean3("val_homography")} if ok else {}
     for run in rule["runs"]:
-        *commands, ok = holds(run)
+        commands, ok = holds(run)
         assert all(f"--weights runs/w_{run}_{max(steps[run])}" in c for c in commands)  # the run's last snapshot
         for st in steps[run]:
             name = f"{run}_{st}"

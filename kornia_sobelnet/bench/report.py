@@ -498,14 +498,20 @@ _SCALE_SET_COLS = (Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("
                      for run in ("a", "b") for size in ("640x480", "1280x960")))
 
 
-def _scale_set_table(sets: tuple, tag_prefix: str, what: str, baselines: tuple[Row, ...] = ()) -> Table:
-    """A table of candidate ``image_scales`` (``sets``: (label, validation source, method, speed tag)), each row's
-    two speed runs ``speed<tag_prefix><tag>_<a|b>``, then the ``baselines`` rows (their speed from the first set's
-    runs, where those timed their method: RootSIFT's 1.00); the note says ``what`` ran, then the rule that chose."""
+def _scale_set_rows(sets: tuple, tag_prefix: str, baselines: tuple[Row, ...] = ()) -> tuple[Row, ...]:
+    """The rows of candidates timed against the budget (``sets``: (label, validation source, method, speed tag)),
+    each with its two speed runs ``speed<tag_prefix><tag>_<a|b>`` (our ``sobelnet`` rows there), then the
+    ``baselines`` rows (their speed from the first set's runs, where those timed their method: RootSIFT's 1.00)."""
     first = f"{tag_prefix}{sets[0][3]}"
-    return Table(tuple(Row(label, source, method, tag=f"{tag_prefix}{tag}", tag_method="sobelnet")
-                       for label, source, method, tag in sets)
-                 + tuple(replace(r, tag=first, tag_method=r.method) for r in baselines), _SCALE_SET_COLS,
+    return (tuple(Row(label, source, method, tag=f"{tag_prefix}{tag}", tag_method="sobelnet")
+                  for label, source, method, tag in sets)
+            + tuple(replace(r, tag=first, tag_method=r.method) for r in baselines))
+
+
+def _scale_set_table(sets: tuple, tag_prefix: str, what: str, baselines: tuple[Row, ...] = ()) -> Table:
+    """A table of candidate ``image_scales`` (:func:`_scale_set_rows`); the note says ``what`` ran, then the rule
+    that chose."""
+    return Table(_scale_set_rows(sets, tag_prefix, baselines), _SCALE_SET_COLS,
                  note=f"Validation benchmark (2048 keypoints, NMS 5, mutual NN, RANSAC 3 px), {what} the highest mean "
                       "of MMA@1, MMA@3 and H@3 among the sets whose p50 and p90 are at most 0.5x SIFT's at both sizes "
                       "in both runs.")
@@ -731,13 +737,10 @@ def _factored_0614_speed_rows(root: Path) -> tuple[Row, ...]:
     """The default and the last evaluated snapshot of each factored run, each with its two ``bench speed`` runs
     (``speed_factored0614_<default|f46|f4>_<a|b>``), then RootSIFT (its 1.00 from the default's runs)."""
     steps = _factored_0614_steps(root) or {}
-    sets = (("0.6.12's default (`desnet_lite.pth` of 0.6.11)", "val_homography", "default"),
-            *((f"{what}, step +{max(steps[run])}", f"val_desnet_{run}_{max(steps[run])}", run)
+    sets = (("0.6.12's default (`desnet_lite.pth` of 0.6.11)", "val_homography", "sobelnet", "default"),
+            *((f"{what}, step +{max(steps[run])}", f"val_desnet_{run}_{max(steps[run])}", "sobelnet", run)
               for run, what in _FACTORED0614_RUNS.items() if run in steps))
-    return tuple(Row(label, source, "sobelnet", tag=f"_factored0614_{tag}", tag_method="sobelnet")
-                 for label, source, tag in sets) + (
-        Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True, tag="_factored0614_default",
-            tag_method="sift"),)
+    return _scale_set_rows(sets, "_factored0614_", (Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True),))
 
 
 #: the fine-tunes of the ``lite`` DesNet at 0.6.8's level ratio (0.6.9): name -> what it runs

@@ -101,13 +101,11 @@ def main(argv: list[str] | None = None) -> int:
         factor = [int(v) for v in args.factor.split(",") if v.strip()]
     except ValueError:
         p.error(f"--factor takes comma-separated layer numbers, got {args.factor!r}")
-    base = DesNet(config=args.config)
     try:
-        layers = factored_layers(base.conf["layers"], factor)
+        layers = factored_layers(DesNet(config=args.config).conf["layers"], factor)
     except ValueError as e:
         p.error(str(e))
-    target = factored_start(DesNet.from_pretrained(args.source),
-                            DesNet(config=args.config, layers=layers) if factor else base)
+    target = factored_start(DesNet.from_pretrained(args.source), DesNet(config=args.config, layers=layers))
     save_weights(Path(args.out), target.state_dict(), target.conf)
     extra = f", layers {','.join(map(str, factor))} factored as well" if factor else ""
     print(f"wrote {args.out}: DesNet {args.config}{extra} from {args.source}")
