@@ -107,16 +107,23 @@ def normalize_scores(score: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
     return score / m.view(-1, 1, 1, 1)
 
 
-def _gather(score: torch.Tensor, idx: torch.Tensor, w: int, scale: torch.Tensor):
+#: An element-wise non-decreasing function (the score network's final activation), or None for the identity.
+Activation = Callable[[torch.Tensor], torch.Tensor] | None
+
+
+def _gather(score: torch.Tensor, idx: torch.Tensor, w: int, scale: torch.Tensor, activation: Activation = None):
     """``at(dy, dx)`` for ``dy, dx`` in {-1, 0, 1}: the values at ``idx`` (B, K) shifted by (dy, dx) (replicated at
-    the border), divided by each image's ``scale`` (B,): the normalised map's values without building it. The 3x3
-    neighbourhoods are read in one gather (nine reads of a few thousand values each cost more in fixed overhead)."""
+    the border), through ``activation`` (when ``score`` is the map before it), divided by each image's ``scale``
+    (B,): the normalised map's values without building it. The 3x3 neighbourhoods are read in one gather (nine reads
+    of a few thousand values each cost more in fixed overhead)."""
     h = score.shape[-2]
     flat = score.reshape(score.shape[0], -1)
     step = torch.arange(-1, 2, device=idx.device)
     rows = (idx // w)[..., None].add(step).clamp_(0, h - 1).mul_(w)
     cols = (idx % w)[..., None].add(step).clamp_(0, w - 1)
     near = flat.gather(1, (rows[..., :, None] + cols[..., None, :]).flatten(1))
+    if activation is not None:
+        near = activation(near)
     near = near.view(*idx.shape, 3, 3) / scale.view(-1, 1, 1, 1)
 
     def at(dy: int, dx: int) -> torch.Tensor:
@@ -131,12 +138,13 @@ def _cross_derivative(at) -> torch.Tensor:
     return 0.25 * (at(1, 1) - at(1, -1) - at(-1, 1) + at(-1, -1))
 
 
-def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int, scale: torch.Tensor) -> torch.Tensor:
+def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int, scale: torch.Tensor,
+                      activation: Activation = None) -> torch.Tensor:
     """Sub-pixel offsets (B, K, 2) of the peaks at ``idx``, clamped to [-0.5, 0.5]: one Newton step of the 2-D
     Taylor expansion over the 3x3 neighbourhood, ``-H^{-1} g`` with central differences (the refinement of SIFT,
     Lowe 2004, Sec. 4), falling back to no shift where the Hessian is not negative definite. Chosen on the 0.1.x
     validation benchmark (+0.9 MMA@1 over a parabola per axis, which 0.5.0 removed; CHANGELOG.md)."""
-    at = _gather(score, idx, w, scale)
+    at = _gather(score, idx, w, scale, activation)
     c = at(0, 0)
     lx, hx, ly, hy = at(0, -1), at(0, 1), at(-1, 0), at(1, 0)
     dxx, dyy = lx - 2 * c + hx, ly - 2 * c + hy
@@ -155,20 +163,29 @@ def _subpixel_offsets(score: torch.Tensor, idx: torch.Tensor, w: int, scale: tor
 DETECT_STRIP_PIXELS: int = 1 << 22
 
 
-def _survivors(score: torch.Tensor, scale: torch.Tensor, nms_size: int, score_ratio: float, border: int,
+def _survivors(score: torch.Tensor, scale: torch.Tensor | None, nms_size: int, score_ratio: float, border: int,
                strip_pixels: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """Per image, the flat indices (ascending) and normalised scores of the positions that pass the threshold,
     the strict NMS and the border, computed in row strips of about ``strip_pixels`` pixels: a strip reads the
-    ``nms_size // 2`` rows around it that its maxima compare with; one strip for ordinary images."""
+    ``nms_size // 2`` rows around it that its maxima compare with; one strip for ordinary images.
+
+    ``scale`` None: ``score`` is the map before a non-decreasing activation; the NMS runs on it (its strict maxima
+    are the activated map's: such a function keeps the order, only values that it rounds to equal ones could
+    differ) and the values are its own, neither normalised nor thresholded (:func:`_activated_survivors`)."""
     h, w = score.shape[-2:]
     r = nms_size // 2
     found: list[list[tuple[torch.Tensor, torch.Tensor]]] = [[] for _ in range(score.shape[0])]
     for s in strips(h, w, max(strip_pixels, nms_size * w), r):
         a = s.a
-        norm = score[..., s.ra : s.re, :] / scale.view(-1, 1, 1, 1)  # the normalised map's rows, bit for bit
-        keep = norm >= score_ratio
-        if nms_size > 1:
-            keep &= strict_local_maxima(norm, nms_size)  # a position below the threshold is never kept anyway
+        if scale is not None:
+            norm = score[..., s.ra : s.re, :] / scale.view(-1, 1, 1, 1)  # the normalised map's rows, bit for bit
+            keep = norm >= score_ratio
+            if nms_size > 1:
+                keep &= strict_local_maxima(norm, nms_size)  # a position below the threshold is never kept anyway
+        else:  # the maxima of the map before the activation, thresholded once activated
+            norm = score[..., s.ra : s.re, :]
+            keep = (strict_local_maxima(norm, nms_size) if nms_size > 1
+                    else torch.ones(norm.shape, dtype=torch.bool, device=norm.device))
         keep, norm = s.own(keep), s.own(norm)
         if border > 0:  # rows and columns within ``border`` of the image's sides
             keep[..., : max(0, border - a), :] = False
@@ -181,14 +198,34 @@ def _survivors(score: torch.Tensor, scale: torch.Tensor, nms_size: int, score_ra
     return [(torch.cat([c for c, _ in f]), torch.cat([v for _, v in f])) for f in found]
 
 
-def edge_like(score: torch.Tensor, idx: torch.Tensor, ratio: float) -> torch.Tensor:
+def _activated_survivors(found: list[tuple[torch.Tensor, torch.Tensor]], top: torch.Tensor, activation: Activation,
+                         score_ratio: float) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], torch.Tensor]:
+    """The survivors of :func:`_survivors` without ``scale`` (values before the ``activation``) activated,
+    normalised and thresholded, and each image's activated maximum (B,) (the divisor once clamped as in
+    :func:`normalize_scores`): ``activation(top)`` of the map's maximum ``top`` (B,), or the maximum survivor's
+    activated value itself where that is the map's maximum (one evaluation of the activation for both: the best
+    keypoint scores exactly 1, none above it)."""
+    out, his = [], []
+    for (c, v), t in zip(found, top):
+        a = activation(v)
+        hi = activation(t)
+        if v.numel():
+            hi = a.max() if bool(v.max() == t) else torch.maximum(hi, a.max())
+        a = a / hi.clamp_min(1e-12)
+        keep = a >= score_ratio
+        out.append((c[keep], a[keep]))
+        his.append(hi)
+    return out, torch.stack(his)
+
+
+def edge_like(score: torch.Tensor, idx: torch.Tensor, ratio: float, activation: Activation = None) -> torch.Tensor:
     r"""Mask of the peaks at flat indices ``idx`` (B, K) of ``score`` (B, 1, H, W) that lie on an edge rather than
     a corner: the principal-curvature test of SIFT (Lowe 2004, Sec. 4.1) on the score map's 2x2 Hessian
     :math:`H` (central differences), edge-like where :math:`\det H \le 0` or
     :math:`\operatorname{tr}(H)^2 / \det H \ge (r + 1)^2 / r`. Along an edge a peak can slide, so its position
     repeats only to a few pixels; rejecting such peaks is a localisation choice (off by default: it lowered MMA@3 on
-    the 0.1.x validation benchmark)."""
-    at = _gather(score, idx, score.shape[-1], score.new_ones(score.shape[0]))
+    the 0.1.x validation benchmark). ``activation``: ``score`` is the map before it (as in :func:`detect_keypoints`)."""
+    at = _gather(score, idx, score.shape[-1], score.new_ones(score.shape[0]), activation)
     c = at(0, 0)
     dxx = at(0, 1) + at(0, -1) - 2 * c
     dyy = at(1, 0) + at(-1, 0) - 2 * c
@@ -220,6 +257,7 @@ def detect_keypoints(
     border: int = 8,
     subpixel: bool | str = "quadratic",
     edge_ratio: float = 0.0,
+    activation: Activation = None,
 ) -> Keypoints:
     r"""Keypoints of a score map: ``score < ratio * max`` zeroed per image, strict NMS, border removal, top-k.
 
@@ -235,6 +273,10 @@ def detect_keypoints(
         subpixel: refine each peak: ``"quadratic"`` (or True) the 2-D Taylor step (:func:`_subpixel_offsets`),
             False none.
         edge_ratio: > 0 drops edge-like peaks (:func:`edge_like`) before the top-k; 0 keeps every peak.
+        activation: None, or an element-wise non-decreasing function (SobelNet's ``activate``): ``score`` is the
+            map before it, and the keypoints are those of ``activation(score)`` (to float rounding: values the
+            activation rounds to equal ones may tie there and not here), from ``activation`` at the NMS maxima and
+            their 3x3 neighbourhoods only, not at every pixel (:func:`_survivors`).
 
     Shape:
         - score: :math:`(B, 1, H, W)`
@@ -258,28 +300,33 @@ def detect_keypoints(
     h, w = score.shape[-2:]
     flat = score.flatten(1)
     lo, hi = flat.amin(dim=1), flat.amax(dim=1)  # aminmax(dim=1) is ~20x slower on CPU (torch 2.13)
-    scale = hi.clamp_min(1e-12)  # normalize_scores' divisor
+    if activation is None:
+        scale = hi.clamp_min(1e-12)  # normalize_scores' divisor
+        found = _survivors(score, scale, nms_size, score_ratio, border, DETECT_STRIP_PIXELS)
+    else:  # a non-decreasing function's extremes are those of its argument's
+        found = _survivors(score, None, nms_size, score_ratio, border, DETECT_STRIP_PIXELS)
+        found, hi = _activated_survivors(found, hi, activation, score_ratio)
+        lo, scale = activation(lo), hi.clamp_min(1e-12)
     # a flat map (no texture) has no peaks; max/min commute with the division by a positive scale
     no_contrast = (hi / scale - lo / scale) <= 1e-5
-    found = _survivors(score, scale, nms_size, score_ratio, border, DETECT_STRIP_PIXELS)
     found = [(c[:0], v[:0]) if flat else (c, v) for (c, v), flat in zip(found, no_contrast.tolist())]
     if edge_ratio > 0:
         found = [(c[keep], v[keep]) for b, (c, v) in enumerate(found)
-                 for keep in [~edge_like(score[b : b + 1], c[None], edge_ratio)[0]]]
+                 for keep in [~edge_like(score[b : b + 1], c[None], edge_ratio, activation)[0]]]
     vals, idx = _top_survivors(found, num_features, score)
     mask = vals > 0
     xy = torch.stack([idx % w, idx // w], dim=-1).to(score.dtype)
     if subpixel:
-        xy = xy + _subpixel_offsets(score, idx, w, scale).to(score.dtype)
+        xy = xy + _subpixel_offsets(score, idx, w, scale, activation).to(score.dtype)
     xy = xy * mask[..., None]
     vals = vals * mask
     return Keypoints(xy, vals, mask)
 
 
-def detect_with_conf(score: torch.Tensor, conf: dict[str, Any]) -> Keypoints:
+def detect_with_conf(score: torch.Tensor, conf: dict[str, Any], activation: Activation = None) -> Keypoints:
     """:func:`detect_keypoints` with the detection options of a :data:`detector_default_conf`-style dict."""
     return detect_keypoints(score, conf["num_features"], conf["nms_size"], conf["score_ratio"], conf["border"],
-                            conf["subpixel"], conf.get("edge_ratio", 0.0))
+                            conf["subpixel"], conf.get("edge_ratio", 0.0), activation)
 
 
 def check_image_scales(scales: Any) -> tuple[float, ...]:
@@ -484,14 +531,16 @@ class SobelNetDetector(nn.Module):
     def _detect_level(self, image: torch.Tensor, mask: torch.Tensor | None) -> Keypoints:
         """Keypoint slots of one level's image (checked where it entered)."""
         # never under a caller's autocast: bf16 / fp16 scores tie on plateaus, and the strict NMS drops such peaks
+        # detection on the map before SobelNet's softplus, activated at the NMS maxima only (detect_keypoints): the
+        # same keypoints without the activated map (~3 ms at 1075x806 on 2 CPU threads)
         self.sobelnet.exact_border = int(self.conf["border"])  # pad once only where no keypoint is taken
         with torch.autocast(device_type=image.device.type, enabled=False):
-            score = self.sobelnet.forward_unchecked(image)
-        if score.dtype in (torch.float16, torch.bfloat16):  # a half-precision SobelNet: coordinates need float32
-            score = score.float()
-        if mask is not None:
-            score = score * (mask[:, :1] > 0).to(score.dtype)
-        return detect_with_conf(score, self.conf)
+            logits = self.sobelnet.logits_unchecked(image)
+        if logits.dtype in (torch.float16, torch.bfloat16):  # a half-precision SobelNet: coordinates need float32
+            logits = logits.float()
+        if mask is not None:  # a masked-out score 0 is softplus of the lowest float
+            logits = logits.masked_fill(~(mask[:, :1] > 0), torch.finfo(logits.dtype).min)
+        return detect_with_conf(logits, self.conf, self.sobelnet.activate)
 
     def laf_scales(self, kp: Keypoints, level: torch.Tensor | None) -> torch.Tensor:
         """(B, N) LAF scale of each slot (:func:`keypoint_laf_scales`)."""

@@ -478,8 +478,9 @@ class SobelNetDesNet(LocalFeature):
         ``compile_kwargs`` go to :func:`torch.compile` (e.g. ``mode="max-autotune"``, ``backend="inductor"``). The
         first call per input size compiles (seconds to minutes); later calls are faster. Returns ``self``.
         """
-        for net in (self.sobelnet, self.desnet):
-            net.forward_unchecked = torch.compile(net.forward_unchecked, **compile_kwargs)
+        # the detector runs SobelNet's logits (its activation only at the NMS maxima), which forward_unchecked calls
+        self.sobelnet.logits_unchecked = torch.compile(self.sobelnet.logits_unchecked, **compile_kwargs)
+        self.desnet.forward_unchecked = torch.compile(self.desnet.forward_unchecked, **compile_kwargs)
         return self
 
     def _checked_gray(self, img: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:

@@ -300,6 +300,8 @@ def _running_max(x: torch.Tensor, n: int, dim: int) -> torch.Tensor:
     while 2 * span <= n:
         m = torch.maximum(m.narrow(dim, 0, m.shape[dim] - span), m.narrow(dim, span, m.shape[dim] - span))
         span *= 2
+    if span == n:  # n a power of two: the last doubling covered each window exactly
+        return m.narrow(dim, 0, length)
     return torch.maximum(m.narrow(dim, 0, length), m.narrow(dim, n - span, length))
 
 
@@ -308,9 +310,11 @@ def strict_local_maxima(x: torch.Tensor, kernel_size: int) -> torch.Tensor:
 
     A position survives when it is greater than all other values of its window; the ``kernel_size // 2`` rows and
     columns at each border are never maxima. The mask is the same as ``nms2d(x, (k, k), mask_only=True)`` (tested);
-    it is computed from separable running maxima of the four rectangles around the centre (rows above, rows below,
-    left and right in the centre row), about ``2k`` elementwise maxima instead of kornia's ``k * k - 1``
-    comparisons: 3-6x faster on CPU at 640x480 and 1280x960 for k = 5 (docs/benchmarks.md).
+    it is computed from separable running maxima (exact, as max is): the ``r = k // 2`` values left and right of
+    each centre (one running maximum of ``r`` along the rows, read at two offsets), with the centre the maxima of
+    the window's rows, then the ``r`` rows above and below (one running maximum of ``r`` of those, read at two
+    offsets): 7 elementwise passes for k = 5 (0.6.14's four rectangles took 11; kornia's ``k * k - 1``
+    comparisons 24), 3-6x faster than kornia on CPU at 640x480 and 1280x960 (docs/benchmarks.md).
 
     Args:
         x: response maps.
@@ -332,13 +336,12 @@ def strict_local_maxima(x: torch.Tensor, kernel_size: int) -> torch.Tensor:
     mask = torch.zeros(x.shape, dtype=torch.bool, device=x.device)
     if h < kernel_size or w < kernel_size:
         return mask
-    row_max = _running_max(x, kernel_size, 3)  # (.., H, W - 2r): full-width rows of each window
-    above = _running_max(row_max[..., : h - r - 1, :], r, 2)
-    below = _running_max(row_max[..., r + 1 :, :], r, 2)
-    centre_row = x[..., r : h - r, :]
-    left = _running_max(centre_row[..., : w - r - 1], r, 3)
-    right = _running_max(centre_row[..., r + 1 :], r, 3)
-    neighbours = torch.maximum(torch.maximum(above, below), torch.maximum(left, right))
+    run = _running_max(x, r, 3)  # (.., H, W - r + 1): run[.., j] = max of x[.., j : j + r]
+    sides = torch.maximum(run[..., : w - 2 * r], run[..., r + 1 :])  # left and right of the centre column j + r
+    rows = torch.maximum(sides, x[..., r : w - r])  # the whole k-wide row around each centre column
+    run = _running_max(rows, r, 2)  # (.., H - r + 1, W - 2r): maxima of r consecutive rows
+    neighbours = torch.maximum(torch.maximum(run[..., : h - 2 * r, :], run[..., r + 1 :, :]),  # above, below
+                               sides[..., r : h - r, :])
     mask[..., r : h - r, r : w - r] = x[..., r : h - r, r : w - r] > neighbours
     return mask
 
@@ -476,18 +479,21 @@ def to_gray_tensor(image: ArrayLike, channel_order: str = "rgb") -> torch.Tensor
     rgb = slice(0, 3) if channel_order == "rgb" else slice(2, None, -1)  # the colour channels in RGB order
     if isinstance(image, np.ndarray) and image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] in (3, 4) \
             and min(image.shape[:2]) > 0:
-        # the common case, an 8-bit RGB(A) array as read from disk: one pass, weights pre-scaled by 1/255
-        # in row chunks of ~1 MP: no 3-channel float copy of a large image (a 100 MP photo: 1.2 GB)
+        # the common case, an 8-bit RGB(A) array as read from disk: the grey from the 8-bit channels in three
+        # passes (weights pre-scaled by 1/255), no float copy of the colour channels (a 3-wide matrix-vector product
+        # of one was ~1.5x slower: 5.1 vs 3.3 ms at 1280x960, 2 threads), in row chunks of ~1 MP
         h, w = image.shape[:2]
         out = torch.empty(h, w, dtype=torch.float32)
-        # a read-only array (np.asarray of a PIL image, a memory map) reaches torch as numpy's float32 copy of the
-        # rows: torch warns about sharing a non-writable array
-        shared = image.flags.writeable
+        # a read-only array (np.asarray of a PIL image, a memory map) reaches torch as an 8-bit copy of the rows
+        # (torch warns about sharing a non-writable array), a flipped view (``bgr[..., ::-1]``) too (torch takes no
+        # negative strides)
+        shared = image.flags.writeable and min(image.strides) >= 0
+        channels = range(3)[rgb]
+        weights = (_GRAY_WEIGHTS / 255.0).tolist()
         for a, e in row_strips(h, w, 1 << 20):
-            rows = image[a:e, :, rgb]
-            t = (torch.from_numpy(np.ascontiguousarray(rows)).to(torch.float32) if shared
-                 else torch.from_numpy(np.ascontiguousarray(rows, dtype=np.float32)))
-            torch.matmul(t, _GRAY_WEIGHTS / 255.0, out=out[a:e])
+            rows = torch.from_numpy(image[a:e] if shared else np.array(image[a:e]))
+            gray = torch.mul(rows[..., channels[0]], weights[0], out=out[a:e])
+            gray.add_(rows[..., channels[1]], alpha=weights[1]).add_(rows[..., channels[2]], alpha=weights[2])
         return out.clamp_(0.0, 1.0)[None, None]
     if isinstance(image, np.ndarray):
         if image.dtype == object or not (np.issubdtype(image.dtype, np.number) or image.dtype == bool):

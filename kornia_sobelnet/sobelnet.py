@@ -213,7 +213,7 @@ class SobelNet(PretrainedMixin, nn.Module):
             r = self.head.padding[0]
             out = F.conv2d(F.pad(feats, [r] * 4, mode="reflect"), self.head.weight, self.map_bias.expand(g * g))
         out = out if strip is None else strip.own(out)
-        return out if g == 1 else F.pixel_shuffle(out.contiguous(), g)
+        return out if g == 1 else _depth_to_space(out, g)
 
     def _level_step(self, scale: float) -> int:
         """Image pixels per cell of the map a level's convolutions run on: ``space_to_depth`` for the
@@ -239,12 +239,11 @@ class SobelNet(PretrainedMixin, nn.Module):
         if self.map_bias is not None:  # space-to-depth: 0 on flat ground (see __init__)
             x = x - _SOBEL_FLOOR
         if not self.pads_once():
-            x = F.pixel_unshuffle(x, step) if step > 1 else x
-            return block(x.contiguous(memory_format=self._memory_format))
+            return block(_space_to_depth(x, step, self._memory_format))
         convs = [m for m in block if isinstance(m, nn.Conv2d)]
         reach = sum(c.padding[0] for c in convs)
         x = F.pad(x, [reach * step] * 4, mode="reflect")
-        x = (F.pixel_unshuffle(x, step) if step > 1 else x).contiguous(memory_format=self._memory_format)
+        x = _space_to_depth(x, step, self._memory_format)
         fuse = can_fuse(x, block)
         for conv in convs:
             x = fused_conv(x, conv, relu=True, padding=0) if fuse else F.relu(
@@ -360,6 +359,31 @@ class _StripOutput:
 
     def result(self) -> torch.Tensor:
         return torch.cat(self.parts, dim=-2) if self.parts else self.map
+
+
+def _space_to_depth(x: torch.Tensor, g: int, memory_format: torch.memory_format) -> torch.Tensor:
+    """``F.pixel_unshuffle(x, g)`` in ``memory_format``, the same numbers: for channels_last each of the ``g * g``
+    pixels of a cell is copied from its strided view into its channel (0.32 ms instead of 1.2 for an unshuffle and
+    a layout change at 1084x420, 2 threads)."""
+    if g == 1:
+        return x.contiguous(memory_format=memory_format)
+    b, c, h, w = x.shape
+    if memory_format != torch.channels_last or c != 1 or graph_capture():
+        return F.pixel_unshuffle(x, g).contiguous(memory_format=memory_format)
+    cells = x.new_empty(b, h // g, w // g, g * g)
+    for i in range(g):
+        for j in range(g):
+            cells[..., i * g + j].copy_(x[:, 0, i::g, j::g])
+    return cells.permute(0, 3, 1, 2)
+
+
+def _depth_to_space(x: torch.Tensor, g: int) -> torch.Tensor:
+    """``F.pixel_shuffle(x, g)`` (contiguous), the same numbers: from a channels_last ``x`` (or row strip of one) one
+    copy, not a layout change and a shuffle (0.43 instead of 1.1 ms for 4 x 538 x 202, 2 threads)."""
+    if x.stride(1) != 1 or x.shape[1] != g * g or graph_capture():
+        return F.pixel_shuffle(x.contiguous(), g)
+    b, _, h, w = x.shape
+    return x.permute(0, 2, 3, 1).reshape(b, h, w, g, g).permute(0, 1, 3, 2, 4).reshape(b, 1, h * g, w * g)
 
 
 def _accumulate(total: torch.Tensor | None, f: torch.Tensor) -> torch.Tensor:

@@ -211,3 +211,49 @@ def test_numpy_values_are_options_too():
 
     det = SobelNetDetector(num_features=np.int64(100), nms_size=np.int32(3), score_ratio=np.float32(0.01))
     assert det.conf["num_features"] == 100
+
+
+@pytest.mark.parametrize("nms_size, edge_ratio, strip_pixels", [(5, 0.0, None), (3, 10.0, None), (1, 0.0, None),
+                                                                (5, 0.0, 1000)])
+def test_detection_before_the_activation_finds_the_activated_maps_keypoints(monkeypatch, nms_size, edge_ratio,
+                                                                             strip_pixels):
+    """``activation=``: detection on the map before a non-decreasing activation (threshold, NMS, edge test and
+    sub-pixel step from the activated values at the maxima only) gives the activated map's keypoints, with a band
+    masked to the lowest float (activated: 0), a flat map (none) and in row strips."""
+    import torch.nn.functional as F
+
+    from kornia_sobelnet import detector
+
+    if strip_pixels is not None:
+        monkeypatch.setattr(detector, "DETECT_STRIP_PIXELS", strip_pixels)
+    torch.manual_seed(3)
+    logits = torch.randn(3, 1, 90, 120) * 3 - 2
+    logits[1] = 0.7  # flat
+    logits[2, :, 30:50] = torch.finfo(logits.dtype).min  # masked out (activated: 0)
+    ref = detect_keypoints(F.softplus(logits), 700, nms_size, 0.005, 8, edge_ratio=edge_ratio)
+    out = detect_keypoints(logits, 700, nms_size, 0.005, 8, edge_ratio=edge_ratio, activation=F.softplus)
+    assert int(ref.mask[0].sum()) > 100 and int(ref.mask[1].sum()) == 0
+    assert torch.equal(out.mask, ref.mask)
+    torch.testing.assert_close(out.xy, ref.xy, atol=1e-5, rtol=0)
+    torch.testing.assert_close(out.scores, ref.scores, atol=1e-6, rtol=1e-6)
+
+
+def test_the_detector_keeps_the_keypoints_of_the_activated_score_map(graffiti):
+    """SobelNetDetector detects on the packaged lite SobelNet's logits (softplus at the maxima only): the keypoints
+    of its score map, on a real photo and under a mask."""
+    from kornia_sobelnet.detector import detect_with_conf
+
+    det = SobelNetDetector(SobelNet(pretrained=True, config="lite").eval(), num_features=1024, nms_size=5,
+                           score_ratio=0.005).eval()
+    img = graffiti[0][..., :320, :400]
+    mask = torch.ones_like(img)
+    mask[..., :, 200:] = 0
+    for m in (None, mask):
+        with torch.inference_mode():
+            kp = det.keypoints(img, m)
+            score = det.sobelnet(img) * (1.0 if m is None else m)
+            ref = detect_with_conf(score, det.conf)
+        assert int(ref.mask.sum()) > 200
+        assert torch.equal(kp.mask, ref.mask)
+        torch.testing.assert_close(kp.xy, ref.xy, atol=1e-5, rtol=0)
+        torch.testing.assert_close(kp.scores, ref.scores, atol=1e-6, rtol=1e-6)

@@ -187,9 +187,17 @@ def test_compile_networks_same_output():
     comp = SobelNetDesNet(pretrained=False, sobelnet=ref.sobelnet, desnet=ref.desnet, num_features=64, nms_size=5)
     img = torch.rand(1, 1, 64, 80)
     expected = [t.clone() for t in ref(img)]
-    comp.compile_networks(backend="aot_eager")
+    graphs = []  # what the compiler was given: both networks' computation, none of the checks
+
+    def backend(gm, example_inputs):
+        graphs.append(sum(n.op == "call_function" and "conv" in str(n.target) for n in gm.graph.nodes))
+        return gm.forward
+
+    comp.compile_networks(backend=backend)
     for a, b in zip(comp(img), expected):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+    convs = {sum(isinstance(m, torch.nn.Conv2d) for m in net.modules()) for net in (comp.sobelnet, comp.desnet)}
+    assert set(graphs) == convs, (graphs, convs)  # each network's convolutions all ran in one compiled graph
 
 
 def test_desnet_precision_auto(monkeypatch):

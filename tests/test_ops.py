@@ -69,7 +69,7 @@ class TestImagePyramid:
 
 
 class TestStrictLocalMaxima:
-    @pytest.mark.parametrize("k", [3, 5, 7, 15])
+    @pytest.mark.parametrize("k", [3, 5, 7, 9, 15])
     def test_same_mask_as_kornia_nms2d(self, k):
         torch.manual_seed(k)
         x = torch.rand(2, 1, 48, 61)
@@ -193,3 +193,14 @@ def test_uint8_rgb_fast_path_equals_the_generic_conversion():
     generic = to_gray_tensor(torch.from_numpy(img[..., :3].copy()).permute(2, 0, 1))  # the tensor (C, H, W) path
     assert fast.shape == generic.shape == (1, 1, 37, 53)
     assert torch.allclose(fast, generic, atol=1e-6)
+
+
+def test_uint8_fast_path_takes_flipped_views_and_orders():
+    """A flipped view (``bgr[..., ::-1]``, negative strides torch cannot share) converts like its copy, and
+    ``channel_order="bgr"`` of a BGR array gives the grey of the RGB one."""
+    rgb = (np.random.default_rng(1).random((33, 41, 3)) * 255).astype(np.uint8)
+    bgr = np.ascontiguousarray(rgb[..., ::-1])
+    ref = to_gray_tensor(rgb)
+    assert torch.equal(to_gray_tensor(bgr[..., ::-1]), ref)
+    assert torch.equal(to_gray_tensor(bgr, "bgr"), ref)
+    assert torch.equal(to_gray_tensor(rgb[::-1]), ref.flip(-2))
