@@ -14,7 +14,7 @@ from .feature import DesNetDescriptor, SobelNetDesNet, default_conf
 from .sobelnet import SobelNet
 from .weights import WeightsNotFoundError
 
-__version__ = "0.6.14"
+__version__ = "0.6.15"
 
 __all__ = [
     "SobelNet",

@@ -26,11 +26,14 @@ desnet_default_conf: dict[str, Any] = {
 #: 3x3 last layer, still 128-D and stride 8: 1.07 GMACs, receptive field 59 px), chosen in docs/benchmarks.md, and
 #: ``lite`` (0.6.0): ``fast`` with its first and last 3x3 layers factored into a depthwise 3x3 and a 1x1 convolution
 #: (the two with the most multiply-accumulates per unit of time on a CPU): 0.61 GMACs, the same receptive field
-#: (docs/training.md, "The lite configuration").
+#: (docs/training.md, "The lite configuration"); since 0.6.15 its fourth and sixth layers too (32 -> 32 at 1/4,
+#: 64 -> 64 at 1/8): 0.31 GMACs, the network that held the speed budget (docs/training.md, "The lite DesNet with
+#: more factored layers").
 desnet_configs: dict[str, dict[str, Any]] = {
     "paper": {},
     "fast": {"layers": ((16, 3, 2), (16, 3, 1), (32, 3, 2), (32, 3, 1), (64, 3, 2), (64, 3, 1), (128, 3, 1))},
-    "lite": {"layers": ((16, 3, 2), (16, 3, 1, 1), (32, 3, 2), (32, 3, 1), (64, 3, 2), (64, 3, 1), (128, 3, 1, 1))},
+    "lite": {"layers": ((16, 3, 2), (16, 3, 1, 1), (32, 3, 2), (32, 3, 1, 1), (64, 3, 2), (64, 3, 1, 1),
+                        (128, 3, 1, 1))},
 }
 
 

@@ -415,16 +415,16 @@ class TestFactoredDesNetLayers:
 
     def test_structure_receptive_field_and_cost(self):
         lite, fast = DesNet(config="lite"), DesNet(config="fast")
-        assert [len(layer) for layer in lite.conf["layers"]] == [3, 4, 3, 3, 3, 3, 4]
+        assert [len(layer) for layer in lite.conf["layers"]] == [3, 4, 3, 4, 3, 4, 4]  # 2, 4, 6, 7 factored (0.6.15)
         convs = [m for m in lite.net if isinstance(m, torch.nn.Conv2d)]
-        assert len(convs) == 9  # five plain layers, two factored ones (two convolutions each)
+        assert len(convs) == 11  # three plain layers, four factored ones (two convolutions each)
         dw = convs[1]
         assert (dw.groups, dw.in_channels, dw.out_channels, dw.kernel_size, dw.bias) == (16, 16, 16, (3, 3), None)
         assert convs[2].kernel_size == (1, 1)
         layers = list(lite.net)
         assert isinstance(layers[layers.index(dw) + 1], torch.nn.Conv2d)  # no ReLU between the two halves
         assert (lite.stride, lite.dim, lite.receptive_field()) == (fast.stride, fast.dim, fast.receptive_field())
-        assert lite.macs() < 0.6 * fast.macs()
+        assert lite.macs() < 0.3 * fast.macs()
         x = torch.rand(1, 1, 48, 64)
         assert lite.eval()(x).shape == fast.eval()(x).shape
 

@@ -109,7 +109,7 @@ def test_shipped_fast_desnet_is_the_recorded_snapshot():
 def test_shipped_lite_desnet_is_the_recorded_fine_tune_snapshot():
     """shipped.json names the fine-tune snapshot of the default's DesNet (``<run>_<step>``: since 0.6.11 ``ftH`` step
     12000, the circle loss at gamma 16 resumed past 0.6.10's step 6000, which continued 0.6.6's ``ftC`` step 6000);
-    the packaged file is that step, and that snapshot was measured on validation and compared pair by pair with
+    the packaged file is that step (since 0.6.15 a snapshot of a run started from that file: its own step), and that snapshot was measured on validation and compared pair by pair with
     0.6.10's default (bench paired); the file it started from passed its own rule in 0.6.6 (MMA@3 above its start)."""
     import json
 
@@ -117,7 +117,13 @@ def test_shipped_lite_desnet_is_the_recorded_fine_tune_snapshot():
 
     shipped = json.loads((RESULTS / "shipped.json").read_text())
     run, step = shipped["desnet_lite_long_runs"]["shipped"].rsplit("_", 1)
-    assert load_weights("desnet_lite")["step"] == int(step)
+    later = shipped["desnet_lite_factored_0615"]["shipped"]
+    if later:  # 0.6.15 ships a snapshot of a 0.6.14 run warm-started from this file: its steps count from there
+        assert load_weights("desnet_lite")["step"] == int(later.rsplit("_", 1)[1])
+        start = shipped["desnet_lite_factored_runs_0614"]["start_desnet"]
+        assert start.split("sha256 ")[1][:64] == shipped["desnet_lite_long_runs"]["shipped_sha256"]
+    else:
+        assert load_weights("desnet_lite")["step"] == int(step)
     assert (RESULTS / f"val_long_{run}_{step}.json").is_file()
     paired = json.loads((RESULTS / "paired_lite_long_0611.json").read_text())["summary"]
     assert paired[f"{run}_{step}"]["all"]["mean3"]["lo"] > 0  # the shipping rule's test
@@ -272,8 +278,8 @@ def test_the_0_6_11_longer_desnet_schedules_ship_only_by_their_rule():
     assert repl["shipped"] == (cand if later[cand]["all"]["mean3"]["lo"] > 0 else None)
     packaged = importlib.resources.files("kornia_sobelnet").joinpath("weights", "desnet_lite.pth")
     digest = hashlib.sha256(packaged.read_bytes()).hexdigest()
-    if shipped["desnet_lite_factored_runs_0614"]["shipped"]:  # a later rule replaced the file (0.6.14)
-        return
+    if shipped["desnet_lite_factored_runs_0614"]["shipped"] or shipped["desnet_lite_factored_0615"]["shipped"]:
+        return  # a later rule replaced the file (0.6.14, 0.6.15)
     if repl["shipped"]:  # its own run's step: counted from its warm start, the snapshot the rule shipped
         start = int(rule["shipped"].rsplit("_", 1)[1])
         assert load_weights("desnet_lite")["step"] == int(repl["shipped"].rsplit("_", 1)[1]) - start
@@ -288,7 +294,7 @@ def test_the_0_6_11_longer_desnet_schedules_ship_only_by_their_rule():
 @pytest.mark.skipif(not SHARED_TRAIN.is_dir(), reason="../shared/data/train is not here")
 def test_shipped_weights_never_trained_on_a_validation_photo():
     """The committed training-file lists of the shipped runs (the `fast` DesNet's, the default's DesNet fine-tunes
-    ``ftC`` and ``ftH``: one file, as shipped.json records, and the list it names for the SobelNet's localisation
+    ``ftC``, ``ftH`` and 0.6.14's ``f46``: one file, as shipped.json records, and the list it names for the SobelNet's localisation
     fine-tune: the same file) against the collection's held-out split: each is the whole training split, disjoint
     from the held-out photos."""
     import json
@@ -298,7 +304,8 @@ def test_shipped_weights_never_trained_on_a_validation_photo():
 
     shipped = json.loads((RESULTS / "shipped.json").read_text())
     sobelnet_list = shipped["sobelnet_lite_run"]["train_files"].split()[0]
-    for record in (shipped["desnet_lite_gamma_runs"]["continuation"], shipped["desnet_lite_long_runs"]):
+    for record in (shipped["desnet_lite_gamma_runs"]["continuation"], shipped["desnet_lite_long_runs"],
+                   shipped["desnet_lite_factored_runs_0614"]):  # the last: the runs of the DesNet 0.6.15 ships
         assert record["train_files"].split()[0] == "docs/results/desnet_lite_ftC_train_files.txt"
     lists = {RESULTS / "desnet_fast_train_files.txt", RESULTS / "desnet_lite_ftC_train_files.txt",
              RESULTS.parents[1] / sobelnet_list}
@@ -410,7 +417,7 @@ def test_the_0_6_14_factored_desnets_ship_only_by_their_rule():
     assert sorted(paired) == sorted(planned)  # every evaluated snapshot paired, nothing else
     commands, ok = holds("default")
     assert all("--weights" not in c for c in commands)
-    means = {None: mean3("val_homography")} if ok else {}
+    means = {None: mean3("val_homography_0612")} if ok else {}  # 0.6.12's default, frozen when 0.6.15 shipped
     for run in rule["runs"]:
         commands, ok = holds(run)
         assert all(f"--weights runs/w_{run}_{max(steps[run])}" in c for c in commands)  # the run's last snapshot
@@ -419,6 +426,54 @@ def test_the_0_6_14_factored_desnets_ship_only_by_their_rule():
             if ok and paired[name]["all"]["mean3"]["mean"] >= -1.0:
                 means[name] = mean3(f"val_desnet_{name}")
     assert rule["shipped"] == (max(means, key=means.get) if means else None)
+    if json.loads((RESULTS / "shipped.json").read_text())["desnet_lite_factored_0615"]["shipped"]:
+        return  # a later rule replaced the file (0.6.15)
     packaged = importlib.resources.files("kornia_sobelnet").joinpath("weights", "desnet_lite.pth")
     digest = hashlib.sha256(packaged.read_bytes()).hexdigest()
     assert digest == (rule["shipped_sha256"] if rule["shipped"] else rule["start_desnet"].split("sha256 ")[1][:64])
+
+
+def test_the_0_6_15_desnet_ships_by_its_rule():
+    """0.6.15's rule re-timed the default and the two last 0.6.14 snapshots with the pipeline that makes fewer
+    passes: each in two speed runs with SIFT (the snapshot's committed file in its folder's command); what
+    shipped.json records as shipped is what the rule gives from the committed files (among those whose p50 and p90
+    are at most 0.5x SIFT's at both sizes in both runs, the highest validation mean of MMA@1, MMA@3 and H@3 of
+    their 0.6.14 results, a snapshot within 1.0 point of the default's paired mean); the packaged DesNet is that
+    snapshot's committed file, its step recorded, and the `lite` architecture its layers."""
+    import hashlib
+    import importlib.resources
+    import json
+
+    from kornia_sobelnet.desnet import desnet_configs
+    from kornia_sobelnet.weights import load_weights
+
+    def load(name):
+        return json.loads((RESULTS / f"{name}.json").read_text())
+
+    def mean3(source):
+        s = load(source)["summary"]["sobelnet"]["all"]
+        return (s["mma1"] + s["mma3"] + s["h3"]) / 3
+
+    rule = load("shipped")["desnet_lite_factored_0615"]
+    paired = load("paired_desnet_factored_0614")["summary"]
+    sources = {"default": "val_homography_0612", "f4_6000": "val_desnet_f4_6000", "f46_6750": "val_desnet_f46_6750"}
+    assert rule["candidates"] == list(sources)
+    means = {}
+    for tag, source in sources.items():
+        runs = [load(f"speed_0615_{tag}_{run}") for run in ("a", "b")]
+        for speed in runs:
+            assert ("--weights" in speed["meta"]["command"]) == (tag != "default"), tag
+            assert tag == "default" or f"--weights runs/w_{tag} " in speed["meta"]["command"] + " "
+        ratios = [r for speed in runs for r in _budget_ratios(speed)]
+        assert None not in ratios and len(ratios) == 8, tag
+        if max(ratios) <= 0.5 and (tag == "default" or paired[tag]["all"]["mean3"]["mean"] >= -1.0):
+            means[tag] = mean3(source)
+    assert rule["shipped"] == (max(means, key=means.get) if means else None)
+    packaged = importlib.resources.files("kornia_sobelnet").joinpath("weights", "desnet_lite.pth")
+    digest = hashlib.sha256(packaged.read_bytes()).hexdigest()
+    if rule["shipped"] is None:
+        return
+    snapshot = RESULTS / f"desnet_lite_{rule['shipped']}.pth"
+    assert digest == hashlib.sha256(snapshot.read_bytes()).hexdigest() == rule["shipped_sha256"]
+    assert load_weights("desnet_lite")["step"] == int(rule["shipped"].rsplit("_", 1)[1])
+    assert tuple(load_weights("desnet_lite")["config"]["layers"]) == desnet_configs["lite"]["layers"]

@@ -3,7 +3,7 @@ _convert_: all               # plain dicts in the checkpoint, so it reloads with
 net:
   _target_: kornia_sobelnet.DesNet
   config: ${arch}             # paper: 32-64-128 channels, 4.819 GMACs; fast: 16-32-64 + 3x3 -> 128, 1.07 GMACs;
-                              # lite: fast with its first and last 3x3 layers factored, 0.61 GMACs
+                              # lite: fast with four 3x3 layers factored, 0.31 GMACs (0.6.15)
 detector:
   _target_: kornia_sobelnet.training.utils.load_sobelnet
   path: ${detector_weights}
@@ -29,7 +29,7 @@ cross_level: null             # null (paper) | ratio of the feature's two image 
                               # the circle loss on both views at both levels, the other level's points as negatives
 loss:
   m: 0.1                      # circle loss margin (paper)
-  gamma: 1.0                  # circle loss scale (paper); the shipped lite DesNet's last 12000 steps ran at 16
+  gamma: 1.0                  # circle loss scale (paper); the shipped lite DesNet's fine-tunes since 0.6.10 ran at 16
                               # (model.loss.gamma=16, docs/training.md "Harder negatives for the lite DesNet")
 val:
   num_features: 512

@@ -700,13 +700,13 @@ _LOC0613_OFFSETS = {"locE": 1500}
 
 
 def _lite_localisation_0613_rows(root: Path) -> tuple[Row, ...]:
-    """0.6.12's default (``val_homography``), then the snapshots of the two localisation fine-tunes of 0.6.13
+    """0.6.12's default (``val_homography_0612``), then the snapshots of the two localisation fine-tunes of 0.6.13
     (``docs/results/val_lite_loc<E|F>_<step>.json``, the steps its rule planned), 0.6.11's DesNet in every row,
     then the baselines of 0.6.12's default run."""
     start = Row("0.6.12's default: `sobelnet_lite.pth` of 0.6.12 (`locD` step 1500), the start of both runs",
-                "val_homography", "sobelnet")
+                "val_homography_0612", "sobelnet")
     return _run_snapshot_rows(root, start, "sobelnet_lite_loc_runs_0613", _LOC0613_RUNS,
-                              _baselines("val_homography"),
+                              _baselines("val_homography_0612"),
                               steps=_shipped(root).get("sobelnet_lite_loc_runs_0613", {}).get("steps"),
                               offsets=_LOC0613_OFFSETS)
 
@@ -724,20 +724,35 @@ def _factored_0614_steps(root: Path) -> dict[str, list[int]] | None:
 
 
 def _desnet_factored_0614_rows(root: Path) -> tuple[Row, ...]:
-    """0.6.12's default (``val_homography``: 0.6.11's DesNet, 0.61 GMACs), then the snapshots of the two runs with
+    """0.6.12's default (``val_homography_0612``: 0.6.11's DesNet, 0.61 GMACs), then the snapshots of the two runs with
     more factored layers (``docs/results/val_desnet_<f46|f4>_<step>.json``), then the baselines of 0.6.12's
     default run."""
     start = Row("0.6.12's default: `desnet_lite.pth` of 0.6.11 (0.61 GMACs), the start of both runs",
-                "val_homography", "sobelnet")
+                "val_homography_0612", "sobelnet")
     return _run_snapshot_rows(root, start, "desnet_lite_factored_runs_0614", _FACTORED0614_RUNS,
-                              _baselines("val_homography"), prefix="val_desnet_", steps=_factored_0614_steps(root))
+                              _baselines("val_homography_0612"), prefix="val_desnet_", steps=_factored_0614_steps(root))
+
+
+#: the rule ``desnet_lite_factored_0615``'s candidates: (label, validation source, speed tag ``speed_0615_<tag>_<a|b>``)
+_FACTORED0615_SETS = (
+    ("0.6.12's default (`desnet_lite.pth` of 0.6.11, 0.61 GMACs)", "val_homography_0612", "default"),
+    (f"{_FACTORED0614_RUNS['f4']}, step +6000 (0.6.14)", "val_desnet_f4_6000", "f4_6000"),
+    (f"{_FACTORED0614_RUNS['f46']}, step +6750 (0.6.14)", "val_desnet_f46_6750", "f46_6750"))
+
+
+def _factored_0615_speed_rows(root: Path) -> tuple[Row, ...]:
+    """The rule ``desnet_lite_factored_0615``: the default of 0.6.12-0.6.14 and the two last 0.6.14 snapshots with
+    their 0.6.14 validation results, each timed twice by 0.6.15's pipeline (``speed_0615_<tag>_<a|b>``), then
+    RootSIFT."""
+    sets = tuple((label, source, "sobelnet", tag) for label, source, tag in _FACTORED0615_SETS)
+    return _scale_set_rows(sets, "_0615_", (Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True),))
 
 
 def _factored_0614_speed_rows(root: Path) -> tuple[Row, ...]:
     """The default and the last evaluated snapshot of each factored run, each with its two ``bench speed`` runs
     (``speed_factored0614_<default|f46|f4>_<a|b>``), then RootSIFT (its 1.00 from the default's runs)."""
     steps = _factored_0614_steps(root) or {}
-    sets = (("0.6.12's default (`desnet_lite.pth` of 0.6.11)", "val_homography", "sobelnet", "default"),
+    sets = (("0.6.12's default (`desnet_lite.pth` of 0.6.11)", "val_homography_0612", "sobelnet", "default"),
             *((f"{what}, step +{max(steps[run])}", f"val_desnet_{run}_{max(steps[run])}", "sobelnet", run)
               for run, what in _FACTORED0614_RUNS.items() if run in steps))
     return _scale_set_rows(sets, "_factored0614_", (Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True),))
@@ -808,15 +823,15 @@ _FT0611_CONT_RUNS = {"ftH": "`ftH` resumed past its step 12000 (the run lost bef
 
 
 def _lite_long_0611_continuation_rows(root: Path) -> tuple[Row, ...]:
-    """0.6.11's default (``val_homography``: ``ftH`` step 12000), then the snapshots of its continuation
+    """0.6.11's default (``val_homography_0611``: ``ftH`` step 12000), then the snapshots of its continuation
     (``docs/results/val_long_ftH_<step>.json`` past 12000) and of the warm start that replaced it
     (``val_long_ftH2_<step>``, steps counted on from 12000), then the baselines of 0.6.11's default run."""
-    start = Row("0.6.11's default: `desnet_lite.pth` of 0.6.11 (`ftH` step 12000), the start", "val_homography",
+    start = Row("0.6.11's default: `desnet_lite.pth` of 0.6.11 (`ftH` step 12000), the start", "val_homography_0611",
                 "sobelnet")
     cont = _shipped(root).get("desnet_lite_long_runs", {}).get("continuation", {})
     steps = {"ftH": cont.get("steps", []), "ftH2": cont.get("replacement", {}).get("steps", [])}
-    return _run_snapshot_rows(root, start, "desnet_lite_long_runs", _FT0611_CONT_RUNS, _baselines("val_homography"),
-                              "val_long_", steps)
+    return _run_snapshot_rows(root, start, "desnet_lite_long_runs", _FT0611_CONT_RUNS,
+                              _baselines("val_homography_0611"), "val_long_", steps)
 
 
 def _at_default_0_6_8(rules: str, fixed: str = "0.6.7's `sobelnet_lite.pth`", where: str = "docs/training.md") -> str:
@@ -834,6 +849,14 @@ def _paired_cols(*metrics: tuple[str, str]) -> tuple[Col, ...]:
 
 
 #: the columns of a snapshot table at the default's settings, and what its note says of them (0.6.4-0.6.6's threshold)
+def _old_new_speed_table(prefix: str, old: str, new: str, note: str) -> Table:
+    """Four speed runs of one change in turn, old a, new a, old b, new b (``<prefix>_<old|new>_<a|b>``), our
+    ``sobelnet`` row of each."""
+    return Table(tuple(Row(f"{what}, run {run}", f"{prefix}_{tag}_{run}", "sobelnet")
+                       for run in ("a", "b") for what, tag in ((old, "old"), (new, "new"))),
+                 _SPEED, precision_col=True, note=note)
+
+
 _SNAPSHOT_COLS = _CHECK_COLS + (Col("viewpoint MMA@1 / @3", "mma1/mma3", split="v"),
                                 Col("zoom 1.68+ MMA@1 / @3", "mma1/mma3", split="zoom_1.68+"))
 _AT_DEFAULT_0_6_6 = ("Validation benchmark at the default's settings of 0.6.4-0.6.6 (`image_scales=(0.75, 0.5)`, 2048 "
@@ -1026,8 +1049,8 @@ TABLES: dict[str, Table] = {
         Row("a cosine-annealed learning rate from 0.6.10's DesNet, step +6000 (0.6.11, dropped)", "val_long_ftL_6000",
             "sobelnet"),
         Row("the same run resumed, step +12000 (0.6.11, shipped)", "val_homography_0611", "sobelnet"),
-        Row("**the default** (0.6.12): the `lite` SobelNet's localisation fine-tune again, its own teacher, step +1500 "
-            "(shipped)", "val_homography", "sobelnet"),
+        Row("the `lite` SobelNet's localisation fine-tune again, its own teacher, step +1500 (0.6.12, shipped)",
+            "val_homography_0612", "sobelnet"),
         Row("the localisation fine-tune run twice more from 0.6.12's file, `locF` step +1500 (0.6.13, dropped)",
             "val_lite_locF_1500", "sobelnet"),
         Row("found at `(1.0, 0.7071)`, described at 0.7071 of it (`describe_scale=0.7071`, 0.6.13, an option: "
@@ -1036,6 +1059,8 @@ TABLES: dict[str, Table] = {
             "val_desnet_f46_6750", "sobelnet"),
         Row("a cheaper DesNet: layer 4 factored, step +6000 (0.6.14, dropped: over the budget)", "val_desnet_f4_6000",
             "sobelnet"),
+        Row("**the default** (0.6.15): the layers 4 and 6 factored DesNet of 0.6.14 (step +6750), the one network "
+            "within the budget once extraction made fewer passes (shipped)", "val_homography", "sobelnet"),
         Row("OpenCV RootSIFT", "val_homography_peers", "sift", peer=True),
         Row("ALIKED-t16", "val_homography_peers", "aliked-t16", peer=True)),
         (Col("%Rep@3", "rep"), Col("%Loc@1", "loc1"), Col("%MMA@1 / @3", "mma1/mma3"), Col("H@3", "h3"),
@@ -1078,6 +1103,16 @@ TABLES: dict[str, Table] = {
              "p50 and p90 are at most 0.5x SIFT's at both sizes in both runs, the highest mean of MMA@1, MMA@3 and "
              "H@3 ships (a run's row also needs a paired mean of the three at least -1.0 against the default); "
              "none: the default stays."),
+    "desnet_factored_0615_speed": Table(
+        _factored_0615_speed_rows, _SCALE_SET_COLS,
+        note="The validation columns are the networks' 0.6.14 results (table desnet_factored_0614: the same networks, "
+             "the same features to float rounding); `bench speed --methods sobelnet,sift --repeats 30` of 0.6.15's "
+             "extraction (run by the commit before the version number moved to 0.6.15, so their source lines say "
+             "0.6.14; 2 "
+             "threads, idle, the thread policy; `--weights` of the snapshot), two runs per network (a: the default, "
+             "f4, f46 in turn; then b), each with SIFT in the same run. The rule (docs/results/shipped.json, "
+             "`desnet_lite_factored_0615`, 0.6.14's): among the rows whose p50 and p90 are at most 0.5x SIFT's at "
+             "both sizes in both runs, the highest mean of MMA@1, MMA@3 and H@3 ships; none: the default stays."),
     "lite_finetune_068": Table(_lite_finetune_068_rows, _SNAPSHOT_COLS, note=_at_default_0_6_8("the rule")),
     "lite_finetune_068_paired": Table(_paired_rows("paired_lite_ft_068", "0.6.8's default", _FT068_RUNS),
                                       _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
@@ -1118,7 +1153,7 @@ TABLES: dict[str, Table] = {
     "multiview_paired_sobelnet_0612": Table(
         _paired_rows("paired_multiview_0612", "0.6.11's default", _LOC0612_RUNS), _MULTIVIEW_PAIRED_COLS,
         precision_col=False,
-        note="The default's multi-view result (`multiview`: 0.6.12's SobelNet) minus 0.6.11's default re-run "
+        note="The 0.6.12 default's multi-view result (`multiview_0612`: 0.6.12's SobelNet) minus 0.6.11's default re-run "
              "(0.6.7's `sobelnet_lite.pth` through `--weights`, the same DesNet), as above."),
     "scale_mnn_validation": _scale_mnn_table("val_homography{peers}", "val_scale_mnn{peers}"),
     "scale_mnn_test": _scale_mnn_table("test_homography{peers}", "test_scale_mnn{peers}"),
@@ -1186,7 +1221,7 @@ TABLES: dict[str, Table] = {
         "per set (a: every set in turn, then b). The baselines on the same validation protocol: the untrained "
         "networks at the default's scales, the `paper` configuration and RootSIFT (their times: \"Speed\" below). "
         "The rule, written before these runs (docs/results/shipped.json, `image_scales_068`), is 0.6.3's:",
-        _baselines("val_homography")),
+        _baselines("val_homography_0612")),
     "scale_sets_0611": _scale_set_table(
         _SCALE_SETS_0611, "_scales068_", "0.6.7's SobelNet and 0.6.11's DesNet (`ftH` step 12000) in every set's row "
         "at score_ratio 0.005; the speed columns are 0.6.8's two runs of the same sets (the networks' architecture, "
@@ -1194,7 +1229,7 @@ TABLES: dict[str, Table] = {
         "those runs. The baselines on the same validation protocol: the untrained networks at the default's scales, "
         "the `paper` configuration and RootSIFT. The rule, written before these runs (docs/results/shipped.json, "
         "`image_scales_0611`), is 0.6.3's:",
-        _baselines("val_homography")),
+        _baselines("val_homography_0612")),
     "scale_sets_068_paired": Table(tuple(Row(f"`({a}, 0.5)` minus `(0.75, 0.5)`", "paired_scales_068", f"{a}_0.5")
                                          for a in ("0.84", "0.8")), _PAIRED_COLS, precision_col=False,
                                    note="The two sets of the table above that hold the budget with the means nearest "
@@ -1300,15 +1335,28 @@ TABLES: dict[str, Table] = {
     "speed_budget": _speed_budget_table("speed_budget", _BUDGET_NOTE),
     "speed_budget_0613": _speed_budget_table("speed_budget_0613", f"{_BUDGET_NOTE} The same command again with 0.6.13 "
                                              "(0.6.12's networks: the architecture of 0.6.6)."),
-    "pyramid_0614": Table(tuple(Row(f"{what}, run {run}", f"speed_pyr0614_{tag}_{run}", "sobelnet")
-                                for run in ("a", "b") for what, tag in (
-                                    ("0.6.13's 1/2 level (the 5x5 blur of the image, then the resize)", "old"),
-                                    ("the 1/2 level at its own pixels (`ops._half_level`)", "new"))),
-                          _SPEED, precision_col=True,
-                          note="The default (0.6.12's networks) in four `bench speed --methods sobelnet,sift "
-                               "--repeats 30` runs (2 threads, idle, the thread policy), in the order old a, new a, "
-                               "old b, new b: the old rows from a checkout of the commit before the change, each "
-                               "with SIFT in the same run."),
+    "pyramid_0614": _old_new_speed_table(
+        "speed_pyr0614", "0.6.13's 1/2 level (the 5x5 blur of the image, then the resize)",
+        "the 1/2 level at its own pixels (`ops._half_level`)",
+        "The default (0.6.12's networks) in four `bench speed --methods sobelnet,sift --repeats 30` runs (2 threads, "
+        "idle, the thread policy), in the order old a, new a, old b, new b: the old rows from a checkout of the commit "
+        "before the change, each with SIFT in the same run."),
+    "pipeline_0615": Table(
+        (Row("0.6.12's networks, the extraction before 0.6.15 (0.6.12's run)", "val_homography_0612", "sobelnet"),
+         Row("0.6.12's networks, the extraction of 0.6.15 (fewer passes)", "val_default_0611_0615", "sobelnet"),
+         Row("0.6.15's default (`f46` step 6750), the extraction before 0.6.15 (0.6.14's run)", "val_desnet_f46_6750",
+             "sobelnet"),
+         Row("**0.6.15's default**, the extraction of 0.6.15", "val_homography", "sobelnet")), _SNAPSHOT_COLS,
+        note="Validation benchmark at the default's settings ((0.84, 0.5), 2048 keypoints, NMS 5, score_ratio 0.005, "
+             "mutual NN): each network pair with the extraction before and after 0.6.15's (detection on SobelNet's "
+             "logits, the softplus at the maxima only; the 7-pass NMS; the cells of the lite SobelNet and the "
+             "8-bit grey in fewer copies), the rows before it as their versions measured them (the 0.6.14 runs "
+             "say 0.6.13 in their source lines: the version number had not moved yet)."),
+    "pipeline_0615_speed": _old_new_speed_table(
+        "speed_pipe0615", "the extraction of 0.6.14", "the extraction of 0.6.15 (fewer passes)",
+        "0.6.12's networks (0.6.14's default) in four `bench speed --methods sobelnet,sift --repeats 30` runs (2 "
+        "threads, idle, the thread policy), in the order old a, new a, old b, new b: the old rows from a checkout of "
+        "0.6.14, the new ones with `--weights` of 0.6.12's two files, each with SIFT in the same run."),
     "speed_load": Table(_rows("speed_load1", tuple(r for r in _SPEED_ROWS if r[1] != "sobelnet-fast") + _CONTROL_ROWS),
                         _SPEED, precision_col=True,
                         note="One busy background process (`--load 1`)."),
