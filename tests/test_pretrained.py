@@ -477,3 +477,28 @@ def test_the_0_6_15_desnet_ships_by_its_rule():
     assert digest == hashlib.sha256(snapshot.read_bytes()).hexdigest() == rule["shipped_sha256"]
     assert load_weights("desnet_lite")["step"] == int(rule["shipped"].rsplit("_", 1)[1])
     assert tuple(load_weights("desnet_lite")["config"]["layers"]) == desnet_configs["lite"]["layers"]
+
+
+def test_the_resumed_f46_ships_only_by_its_rule():
+    """0.6.14's f46 run resumed to its planned step 8000 (0.6.15): that snapshot alone measured and paired against
+    0.6.15's default; shipped.json records it as shipped exactly when the paired mean of MMA@1, MMA@3 and H@3 has
+    its range above 0, and the packaged DesNet is then that snapshot's committed file, else 0.6.15's."""
+    import hashlib
+    import importlib.resources
+    import json
+
+    shipped = json.loads((RESULTS / "shipped.json").read_text())
+    rule = shipped["desnet_lite_f46_resumed_0615"]
+    paired = json.loads((RESULTS / "paired_desnet_f46_resumed_0615.json").read_text())["summary"]
+    planned = [f"{rule['run']}_{st}" for st in rule["steps"]]
+    assert sorted(paired) == planned and all((RESULTS / f"val_desnet_{n}.json").is_file() for n in planned)
+    name = planned[-1]
+    assert rule["shipped"] == (name if paired[name]["all"]["mean3"]["lo"] > 0 else None)
+    packaged = importlib.resources.files("kornia_sobelnet").joinpath("weights", "desnet_lite.pth")
+    digest = hashlib.sha256(packaged.read_bytes()).hexdigest()
+    snapshot = RESULTS / f"desnet_lite_{name}.pth"
+    if rule["shipped"]:
+        assert digest == hashlib.sha256(snapshot.read_bytes()).hexdigest()
+    else:
+        assert digest == shipped["desnet_lite_factored_0615"]["shipped_sha256"]
+        assert snapshot.is_file()  # committed for a longer schedule's warm start

@@ -733,6 +733,9 @@ def _desnet_factored_0614_rows(root: Path) -> tuple[Row, ...]:
                               _baselines("val_homography_0612"), prefix="val_desnet_", steps=_factored_0614_steps(root))
 
 
+#: 0.6.14's ``f46`` run resumed to its planned step (0.6.15): name -> what it runs
+_F46_RESUMED = {"f46": "`f46` resumed from its last checkpoint to its planned step"}
+
 #: the rule ``desnet_lite_factored_0615``'s candidates: (label, validation source, speed tag ``speed_0615_<tag>_<a|b>``)
 _FACTORED0615_SETS = (
     ("0.6.12's default (`desnet_lite.pth` of 0.6.11, 0.61 GMACs)", "val_homography_0612", "default"),
@@ -1113,6 +1116,17 @@ TABLES: dict[str, Table] = {
              "f4, f46 in turn; then b), each with SIFT in the same run. The rule (docs/results/shipped.json, "
              "`desnet_lite_factored_0615`, 0.6.14's): among the rows whose p50 and p90 are at most 0.5x SIFT's at "
              "both sizes in both runs, the highest mean of MMA@1, MMA@3 and H@3 ships; none: the default stays."),
+    "desnet_f46_resumed_0615": Table(
+        (Row("**0.6.15's default**: `f46` step +6750 (the run stopped by 0.6.14's deadline)", "val_homography",
+             "sobelnet"),
+         Row(f"{_F46_RESUMED['f46']}, step +8000", "val_desnet_f46_8000", "sobelnet")), _SNAPSHOT_COLS,
+        note="Validation benchmark at the default's settings ((0.84, 0.5), 2048 keypoints, NMS 5, score_ratio 0.005, "
+             "mutual NN), 0.6.12's SobelNet in both rows."),
+    "desnet_f46_resumed_0615_paired": Table(_paired_rows("paired_desnet_f46_resumed_0615", "0.6.15's default",
+                                                         _F46_RESUMED), _PAIRED_COLS, precision_col=False,
+                                            note=f"{_PAIRED_NOTE}. The rule (docs/results/shipped.json, "
+                                                 "`desnet_lite_f46_resumed_0615`): the snapshot replaces the default's "
+                                                 "DesNet if the range of the mean of the three is above 0."),
     "lite_finetune_068": Table(_lite_finetune_068_rows, _SNAPSHOT_COLS, note=_at_default_0_6_8("the rule")),
     "lite_finetune_068_paired": Table(_paired_rows("paired_lite_ft_068", "0.6.8's default", _FT068_RUNS),
                                       _PAIRED_COLS, precision_col=False, note=f"{_PAIRED_NOTE}."),
