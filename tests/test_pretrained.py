@@ -344,6 +344,25 @@ def _budget_ratios(speed: dict, method: str = "sobelnet") -> list:
             for size in ("640x480", "1280x960") for k in ("ratio_to_sift", "p90_ratio_to_sift")]
 
 
+def _two_runs_hold(prefix: str) -> tuple[list[str], bool]:
+    """The commands of the two speed runs ``<prefix>_a`` and ``<prefix>_b`` (docs/results/), and whether every p50 /
+    p90 ratio to SIFT of ours in them (both sizes) is at most 0.5: the budget rules' test of one network."""
+    import json
+
+    runs = [json.loads((RESULTS / f"{prefix}_{run}.json").read_text()) for run in ("a", "b")]
+    ratios = [r for speed in runs for r in _budget_ratios(speed)]
+    assert None not in ratios and len(ratios) == 8, prefix
+    return [speed["meta"]["command"] for speed in runs], max(ratios) <= 0.5
+
+
+def _val_mean3(source: str) -> float:
+    """The mean of MMA@1, MMA@3 and H@3 of ours in a committed validation result: what the shipping rules rank."""
+    import json
+
+    s = json.loads((RESULTS / f"{source}.json").read_text())["summary"]["sobelnet"]["all"]
+    return (s["mma1"] + s["mma3"] + s["h3"]) / 3
+
+
 def test_default_image_scales_are_what_their_rules_pick():
     """The default's image scales are the rules' pick from the committed re-checks (docs/results.md, "The default's
     image scales"). 0.6.8's: the highest mean of MMA@1, MMA@3 and H@3 among the sets whose p50 and p90 are at most
@@ -399,32 +418,21 @@ def test_the_0_6_14_factored_desnets_ship_only_by_their_rule():
     def load(name):
         return json.loads((RESULTS / f"{name}.json").read_text())
 
-    def mean3(source):
-        s = load(source)["summary"]["sobelnet"]["all"]
-        return (s["mma1"] + s["mma3"] + s["h3"]) / 3
-
-    def holds(tag) -> tuple[list[str], bool]:
-        """The two speed runs' commands, and whether every p50 / p90 ratio to SIFT in them is at most 0.5."""
-        runs = [load(f"speed_factored0614_{tag}_{run}") for run in ("a", "b")]
-        ratios = [r for speed in runs for r in _budget_ratios(speed)]
-        assert None not in ratios and len(ratios) == 8, tag
-        return [speed["meta"]["command"] for speed in runs], max(ratios) <= 0.5
-
     rule = json.loads((RESULTS / "shipped.json").read_text())["desnet_lite_factored_runs_0614"]
     steps = rule.get("evaluated") or rule["steps"]
     paired = load("paired_desnet_factored_0614")["summary"]
     planned = [f"{r}_{s}" for r in rule["runs"] for s in steps[r]]
     assert sorted(paired) == sorted(planned)  # every evaluated snapshot paired, nothing else
-    commands, ok = holds("default")
+    commands, ok = _two_runs_hold("speed_factored0614_default")
     assert all("--weights" not in c for c in commands)
-    means = {None: mean3("val_homography_0612")} if ok else {}  # 0.6.12's default, frozen when 0.6.15 shipped
+    means = {None: _val_mean3("val_homography_0612")} if ok else {}  # 0.6.12's default, frozen when 0.6.15 shipped
     for run in rule["runs"]:
-        commands, ok = holds(run)
+        commands, ok = _two_runs_hold(f"speed_factored0614_{run}")
         assert all(f"--weights runs/w_{run}_{max(steps[run])}" in c for c in commands)  # the run's last snapshot
         for st in steps[run]:
             name = f"{run}_{st}"
             if ok and paired[name]["all"]["mean3"]["mean"] >= -1.0:
-                means[name] = mean3(f"val_desnet_{name}")
+                means[name] = _val_mean3(f"val_desnet_{name}")
     assert rule["shipped"] == (max(means, key=means.get) if means else None)
     if json.loads((RESULTS / "shipped.json").read_text())["desnet_lite_factored_0615"]["shipped"]:
         return  # a later rule replaced the file (0.6.15)
@@ -450,24 +458,18 @@ def test_the_0_6_15_desnet_ships_by_its_rule():
     def load(name):
         return json.loads((RESULTS / f"{name}.json").read_text())
 
-    def mean3(source):
-        s = load(source)["summary"]["sobelnet"]["all"]
-        return (s["mma1"] + s["mma3"] + s["h3"]) / 3
-
     rule = load("shipped")["desnet_lite_factored_0615"]
     paired = load("paired_desnet_factored_0614")["summary"]
     sources = {"default": "val_homography_0612", "f4_6000": "val_desnet_f4_6000", "f46_6750": "val_desnet_f46_6750"}
     assert rule["candidates"] == list(sources)
     means = {}
     for tag, source in sources.items():
-        runs = [load(f"speed_0615_{tag}_{run}") for run in ("a", "b")]
-        for speed in runs:
-            assert ("--weights" in speed["meta"]["command"]) == (tag != "default"), tag
-            assert tag == "default" or f"--weights runs/w_{tag} " in speed["meta"]["command"] + " "
-        ratios = [r for speed in runs for r in _budget_ratios(speed)]
-        assert None not in ratios and len(ratios) == 8, tag
-        if max(ratios) <= 0.5 and (tag == "default" or paired[tag]["all"]["mean3"]["mean"] >= -1.0):
-            means[tag] = mean3(source)
+        commands, ok = _two_runs_hold(f"speed_0615_{tag}")
+        for command in commands:
+            assert ("--weights" in command) == (tag != "default"), tag
+            assert tag == "default" or f"--weights runs/w_{tag} " in command + " "
+        if ok and (tag == "default" or paired[tag]["all"]["mean3"]["mean"] >= -1.0):
+            means[tag] = _val_mean3(source)
     assert rule["shipped"] == (max(means, key=means.get) if means else None)
     packaged = importlib.resources.files("kornia_sobelnet").joinpath("weights", "desnet_lite.pth")
     digest = hashlib.sha256(packaged.read_bytes()).hexdigest()
